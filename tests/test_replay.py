@@ -1,7 +1,10 @@
 """Ring buffers: FIFO order, masked batch adds, wrap-around, resizing (spec §1.5)."""
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from lazyrl.data import replay
 
@@ -31,17 +34,48 @@ def test_masked_batch_add():
   assert np.all(np.asarray(r.data["x"][6:]) == 0)  # storage beyond the capacity is never written
 
 
-def test_resize_keeps_fifo_order():
-  r = replay.init(10, SPEC, capacity=4)
-  for i in range(6):
-    r = replay.add(r, {"x": i})
-  grown = replay.resize(r, jnp.int32(7))
-  assert contents(grown) == [2, 3, 4, 5] and int(grown.capacity) == 7
-  for i in range(6, 10):
-    grown = replay.add(grown, {"x": i})
-  assert contents(grown) == [3, 4, 5, 6, 7, 8, 9]
-  shrunk = replay.resize(grown, jnp.int32(3))
-  assert contents(shrunk) == [7, 8, 9]
+class MbrlLibBuffer:
+  """numpy model of mbrl-lib's ``ReplayBuffer`` (add, add_batch with wrap-around, get_all)."""
+
+  def __init__(self, capacity):
+    self.x = np.zeros(capacity)
+    self.capacity, self.cur_idx, self.num_stored = capacity, 0, 0
+
+  def add(self, v):
+    self.x[self.cur_idx] = v
+    self.cur_idx = (self.cur_idx + 1) % self.capacity
+    self.num_stored = min(self.num_stored + 1, self.capacity)
+
+  def replaced(self, capacity):
+    """``maybe_replace_sac_buffer``: a new buffer filled with ``get_all()`` in storage order."""
+    new = MbrlLibBuffer(capacity)
+    for v in self.x[:self.num_stored]:
+      new.add(v)
+    return new
+
+  def contents(self):
+    return self.x[:self.num_stored].tolist()
+
+
+def physical(r):
+  return np.asarray(r.data["x"][:int(r.size)]).tolist()
+
+
+@pytest.mark.parametrize("caps", [(4, 7, 3), (5, 5, 9), (6, 2, 11), (3, 12, 1)])
+def test_resize_matches_mbrl_lib_replacement(caps):
+  first, second, third = caps
+  r, ref = replay.init(12, SPEC, capacity=first), MbrlLibBuffer(first)
+  rng = np.random.default_rng(sum(caps))
+  resize = jax.jit(functools.partial(replay.resize, chunk=2))  # chunk < capacity: several chunks
+  for cap in (second, third):
+    for _ in range(int(rng.integers(1, 15))):
+      v = float(rng.integers(1, 1000))
+      r, _ = replay.add(r, {"x": v}), ref.add(v)
+    r, ref = resize(r, jnp.int32(cap)), ref.replaced(cap)
+    assert physical(r) == ref.contents() and int(r.ptr) == ref.cur_idx and int(r.capacity) == cap
+  for _ in range(5):  # writing after the resize continues where mbrl-lib does
+    r, _ = replay.add(r, {"x": -1.0}), ref.add(-1.0)
+  assert physical(r) == ref.contents()
 
 
 def test_sampling_only_from_written_rows():

@@ -81,19 +81,33 @@ def sample(ring: Ring, key: jax.Array, n: int) -> Transition:
   return gather(ring, sample_indices(ring, key, n))
 
 
-def resize(ring: Ring, capacity: jax.Array) -> Ring:
-  """Changes the logical capacity, keeping the newest rows in FIFO order.
+def resize(ring: Ring, capacity: jax.Array, chunk: int = 4096) -> Ring:
+  """Changes the logical capacity as mbrl-lib's ``maybe_replace_sac_buffer`` does (spec §1.5).
 
-  mbrl-lib makes a new buffer of the new capacity and copies the old contents into it (spec §1.5,
-  epoch start); here the rows are re-laid oldest-first at row 0 and the pointer follows.
+  mbrl-lib makes a new buffer of the new capacity and ``add_batch``es the old buffer's rows in
+  *physical* order ``[0, size)`` into it. Growing therefore leaves every row where it is and puts
+  the pointer at ``size`` (no copy, so no second buffer in memory); shrinking keeps the last
+  ``capacity`` physical rows, row ``i`` landing at ``i % capacity``. The shrink is done in place,
+  ``chunk`` rows at a time in ascending order (row ``j`` reads a row ``i >= j``, so nothing is
+  read after it is overwritten).
   """
   capacity = jnp.asarray(capacity, jnp.int32)
-  keep = jnp.minimum(ring.size, capacity)
-  oldest = (ring.ptr - ring.size) % ring.capacity
-  first = (oldest + ring.size - keep) % ring.capacity  # drop the oldest rows that no longer fit
-  idx = (first + jnp.arange(ring.storage)) % ring.capacity
-  data = {k: v[idx] for k, v in ring.data.items()}
-  return ring.replace(data=data, ptr=keep % capacity, size=keep, capacity=capacity)
+  n = ring.size
+  start = jnp.maximum(n - capacity, 0)  # first physical row that survives
+
+  def move(data):
+    def body(c, data):
+      j = c * chunk + jnp.arange(chunk)                      # destination rows
+      src = start + (j - start) % jnp.maximum(capacity, 1)   # the surviving row congruent to j
+      ok = j < capacity
+      src = jnp.where(ok, src, 0)
+      dst = jnp.where(ok, j, ring.storage)                   # storage = dropped
+      return {k: v.at[dst].set(v[src], mode="drop") for k, v in data.items()}
+    trips = jnp.where(n > capacity, (capacity + chunk - 1) // chunk, 0)  # no trip when growing
+    return jax.lax.fori_loop(0, trips, body, data)
+
+  data = move(ring.data)
+  return ring.replace(data=data, ptr=n % capacity, size=jnp.minimum(n, capacity), capacity=capacity)
 
 
 def valid_mask(ring: Ring) -> jax.Array:
