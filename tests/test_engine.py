@@ -56,7 +56,7 @@ def test_metrics_and_counts(lamps_cfg):
   assert int(state.replay.size) == 20 and int(state.policy.size) == 10
   state, m = single_step(lamps_cfg, state)
   required = {"eval_return", "env_steps", "model_loss", "model_val_score", "critic_loss", "actor_loss",
-              "alpha", "entropy", "rollout_length"}
+              "alpha", "entropy", "rollout_length"} | set(mbrl.diagnostics.METRICS)
   assert required <= set(m)
   assert all(np.isfinite(float(v)) for v in m.values())
   assert float(m["env_steps"]) == 20 and float(m["nonfinite"]) == 0
@@ -106,6 +106,7 @@ def test_every_algorithm_runs_an_epoch(algo):
     assert int(state.replay.size) == 20
   state, m = single_step(cfg, state)
   assert all(np.isfinite(float(v)) for v in m.values()), m
+  assert set(mbrl.diagnostics.METRICS) <= set(m)  # PDAM terms for every algorithm
   mult = 2 if algo.startswith("mbpo-sysid") else 1
   assert float(m["env_steps"]) == 20 * mult
   per_step = cfg.num_sac_updates_per_step

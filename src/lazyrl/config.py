@@ -15,6 +15,10 @@ Paper vs public code (spec §1.2, Part 5), each behind a named field:
   states. ``"mixture"`` (default, the code): ν with probability ``policy_exp_ratio``, else the
   learner's policy buffer (all MuJoCo configs have ratio 0, so: the policy buffer; pointmaze 0.5).
   ``"exploration"``: always ν (the paper's description). ``"policy_buffer"``: never ν.
+* ``algo="lamps-mm"`` (experimental, beyond the paper's deep experiments): LAMPS whose model loss
+  adds ``mm_weight`` x the value-moment loss of paper Alg. 4 over the value functions of the last
+  ``mm_num_values`` epochs (``lazyrl.algorithms.mm``); LAMPS's presets. ``pdam_*`` fields control
+  the PDAM diagnostics (paper Lemma 4.1, ``lazyrl.pdam``) logged for every algorithm.
 * ``model_train_interval``: env steps between model fits. ``None`` = the code's cadence:
   ``freq_train_model // 2`` for LAMPS / MBPO-SysID (8 fits per 1000-step epoch), ``freq_train_model``
   for MBPO (spec §1.5 step 4, §1.6).
@@ -29,7 +33,7 @@ from typing import Any, Optional
 from lazyrl.envs import registry
 from lazyrl.errors import LazyRLError
 
-ALGOS = ("lamps", "mbpo", "mbpo-sysid", "mbpo-sysid-2x")
+ALGOS = ("lamps", "mbpo", "mbpo-sysid", "mbpo-sysid-2x", "lamps-mm")
 SAC_POLICIES = ("gaussian", "deterministic")
 ACTOR_STATE_SOURCES = ("mixture", "exploration", "policy_buffer")
 SYSID_PRESETS = ("paper", "repo")
@@ -98,6 +102,15 @@ class Config:
 
   # Diagnostics.
   check_finite: bool = True             # flag NaN/inf in losses, parameters and predictions
+  # PDAM terms (paper Lemma 4.1, lazyrl.pdam) estimated at every epoch end.
+  pdam_diagnostics: bool = True
+  pdam_batch_size: int = 1024           # rows of ν and of the policy buffer per estimate
+  pdam_action_samples: int = 4          # sampled actions per V(s) (deterministic policy: its action)
+
+  # LAMPS-MM (algo "lamps-mm", experimental): value-moment model loss of paper Alg. 4.
+  mm_num_values: int = 5                # K: value functions of the last K epochs (FTRL aggregate)
+  mm_weight: float = 1.0                # weight of the value-moment loss; 0 = LAMPS exactly
+  mm_model_samples: int = 1             # reparameterised s'' draws per (row, member) inside |·|
 
   # ---- derived quantities -------------------------------------------------------------------
   @property
@@ -106,7 +119,18 @@ class Config:
 
   @property
   def is_lamps(self) -> bool:
-    return self.algo == "lamps"
+    """LAMPS and LAMPS-MM share everything but the model loss."""
+    return self.algo in ("lamps", "lamps-mm")
+
+  @property
+  def is_mm(self) -> bool:
+    """LAMPS-MM (experimental): keeps the ring of past value functions (``lazyrl.algorithms.mm``)."""
+    return self.algo == "lamps-mm"
+
+  @property
+  def uses_mm_loss(self) -> bool:
+    """The value-moment loss is part of the model fit (LAMPS-MM with ``mm_weight > 0``)."""
+    return self.is_mm and self.mm_weight > 0
 
   @property
   def is_sysid(self) -> bool:
@@ -226,6 +250,7 @@ _MBPO = {"halfcheetah": (400_000, 400, 10), "hopper": (125_000, 400, 40),
 # Algorithm-level values (conf/algorithm/*.yaml).
 _ALGO = {
     "lamps": dict(num_eval_episodes=5, initial_exploration_steps=1000),
+    "lamps-mm": dict(num_eval_episodes=5, initial_exploration_steps=1000),
     "mbpo-sysid": dict(num_eval_episodes=1, initial_exploration_steps=1000),
     "mbpo-sysid-2x": dict(num_eval_episodes=1, initial_exploration_steps=1000),
     "mbpo": dict(num_eval_episodes=1, initial_exploration_steps=10_000),
@@ -245,7 +270,7 @@ def preset(env: str, algo: str = "lamps", sysid_preset: str = "paper") -> dict[s
     raise LazyRLError(f"unknown sysid_preset {sysid_preset!r}; valid choices: {', '.join(SYSID_PRESETS)}")
   values = dict(_ENV[env])
   values.update(_ALGO[algo])
-  if algo == "lamps":
+  if algo in ("lamps", "lamps-mm"):  # LAMPS-MM: LAMPS's presets (experimental, no paper values)
     steps, rollouts, updates = _LAMPS[env]
     values["policy_exp_ratio"] = 0.5 if env == "pointmaze" else 0.0
   elif algo == "mbpo":
@@ -319,14 +344,15 @@ def validate(config: Config) -> Config:
               "num_elites", "model_hidden_size", "model_num_layers", "model_batch_size", "patience",
               "freq_train_model", "effective_model_rollouts_per_step", "num_epochs_to_retain_sac_buffer",
               "num_sac_updates_per_step", "sac_updates_every_steps", "sac_target_update_interval",
-              "sac_hidden_size", "sac_batch_size"]
+              "sac_hidden_size", "sac_batch_size", "pdam_batch_size", "pdam_action_samples",
+              "mm_num_values", "mm_model_samples"]
   for name in positive:
     need(getattr(c, name) >= 1, f"config field {name!r} must be >= 1, got {getattr(c, name)!r}")
   for name in ("expert_size", "exploration_to_model_buffer", "initial_exploration_steps"):
     need(getattr(c, name) >= 0, f"config field {name!r} must be >= 0, got {getattr(c, name)!r}")
   for name in ("model_lr", "sac_lr"):
     need(getattr(c, name) > 0, f"config field {name!r} must be > 0, got {getattr(c, name)!r}")
-  for name in ("model_wd", "sac_alpha", "sac_tau", "improvement_threshold", "policy_exp_ratio"):
+  for name in ("model_wd", "sac_alpha", "sac_tau", "improvement_threshold", "policy_exp_ratio", "mm_weight"):
     need(getattr(c, name) >= 0, f"config field {name!r} must be >= 0, got {getattr(c, name)!r}")
   for name in ("model_exp_ratio", "real_data_ratio", "sac_gamma", "sac_tau"):
     need(0 <= getattr(c, name) <= 1, f"config field {name!r} must be in [0, 1], got {getattr(c, name)!r}")

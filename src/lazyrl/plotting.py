@@ -1,4 +1,8 @@
-"""Learning curves: evaluation return against real environment steps, mean ± s.e. over seeds."""
+"""Learning curves: evaluation return against real environment steps, mean ± s.e. over seeds.
+
+A run's ``curve.png`` also gets a panel of the three PDAM terms (paper Lemma 4.1, reward signs of
+:mod:`lazyrl.pdam`) when the run logs them (``pdam_diagnostics``).
+"""
 from __future__ import annotations
 
 import io
@@ -11,6 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from lazyrl.logging import atomic_write_bytes  # noqa: E402
+
+# One panel, three lines: the PDAM terms logged by lazyrl.algorithms.diagnostics.
+PDAM_PANEL = ("pdam_disadvantage", "pdam_gap_policy", "pdam_gap_exploration")
 
 
 def curve_arrays(rows: Sequence[dict], metric: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -29,16 +36,25 @@ def curve_arrays(rows: Sequence[dict], metric: str) -> tuple[np.ndarray, np.ndar
 
 def plot_curves(path: str, rows: Sequence[dict], title: str,
                 metrics: Sequence[str] = ("eval_return",), baseline: float | None = None) -> None:
-  """Writes a PNG with one panel per metric (atomically)."""
+  """Writes a PNG with one panel per metric (atomically).
+
+  An entry of ``metrics`` that is a tuple of names is one panel with a line per name (e.g.
+  :data:`PDAM_PANEL`).
+  """
   fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
-  for ax, metric in zip(axes[0], metrics):
-    x, m, se = curve_arrays(rows, metric)
-    ax.plot(x, m, lw=1.8, label=title)
-    ax.fill_between(x, m - se, m + se, alpha=0.25)
-    if baseline is not None and metric == "eval_return":
+  for ax, panel in zip(axes[0], metrics):
+    names = (panel,) if isinstance(panel, str) else tuple(panel)
+    for metric in names:
+      x, m, se = curve_arrays(rows, metric)
+      ax.plot(x, m, lw=1.8, label=title if len(names) == 1 else metric.replace("pdam_", ""))
+      ax.fill_between(x, m - se, m + se, alpha=0.25)
+    if baseline is not None and names == ("eval_return",):
       ax.axhline(baseline, color="k", ls="--", lw=1, label="exploration data")
+    if len(names) > 1:
+      ax.axhline(0.0, color="k", lw=0.6)
     ax.set_xlabel("real environment steps")
-    ax.set_ylabel(metric.replace("_", " "))
+    ax.set_ylabel(names[0].replace("_", " ") if len(names) == 1
+                  else ("PDAM terms (Lemma 4.1)" if tuple(names) == PDAM_PANEL else ", ".join(names)))
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
   n_seeds = len({r["seed"] for r in rows})

@@ -156,6 +156,8 @@ def train(config: Config, seeds: Sequence[int], exploration: Exploration | None,
       rows.extend(new_rows)
       runlog.write_csv(os.path.join(out_dir, "metrics.csv"), rows)
       panels = ("eval_return", "success_rate") if "success_rate" in metrics else ("eval_return",)
+      if plotting.PDAM_PANEL[0] in metrics:
+        panels += (plotting.PDAM_PANEL,)
       plotting.plot_curves(os.path.join(out_dir, "curve.png"), rows, title, panels)
       if (epoch + 1) % checkpoint_every == 0 or epoch + 1 == epochs:
         checkpoint.save(ckpt_dir, epoch + 1, states, {"rows": rows, "seeds": list(seeds)})

@@ -6,10 +6,14 @@ on its own bootstrap of the rest (with replacement) epoch by epoch until no memb
 MSE improves by more than ``improvement_threshold`` (relative) for ``patience`` epochs, restore the
 best snapshot and pick the ``num_elites`` members with the lowest best score. Shapes are fixed by
 the buffer's storage; the dynamic sizes are masks. Adam moments persist across calls.
+
+An optional ``extra_loss`` (LAMPS-MM's value-moment loss, ``lazyrl.algorithms.mm``) is added to
+the minibatch NLL; without it the fit is exactly the one above (same program, same numbers).
+Validation scores, early stopping and elites always use the mean-prediction MSE.
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -48,9 +52,21 @@ def _random_order(key: jax.Array, n_valid: jax.Array, storage: int) -> jax.Array
   return jnp.argsort(jnp.where(jnp.arange(storage) < n_valid, u, 2.0)).astype(jnp.int32)
 
 
-def fit(config, model: ModelState, data: replay.Ring, key: jax.Array
-        ) -> tuple[ModelState, dict[str, jax.Array]]:
-  """Trains the ensemble on every row of ``data`` (spec §1.3). Returns the new state and metrics."""
+# extra_loss(params, x, rows, valid, key) -> scalar: x the normalised inputs (E, B, in) of the
+# minibatch, rows (E, B) their row indices into the data ring, valid (B,) the real (non-padding)
+# minibatch slots, key a fresh PRNG key per minibatch.
+ExtraLoss = Callable[[ensemble.Params, jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
+
+
+def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
+        extra_loss: Optional[ExtraLoss] = None) -> tuple[ModelState, dict[str, jax.Array]]:
+  """Trains the ensemble on every row of ``data`` (spec §1.3). Returns the new state and metrics.
+
+  With ``extra_loss`` the minibatch loss is ``nll + extra_loss(...)``; its key is
+  ``fold_in(epoch key, minibatch index)``, so the fit's own key stream is unchanged, and the
+  metrics gain ``model_extra_loss`` (the last model epoch's mean extra term; ``model_loss`` stays
+  the NLL).
+  """
   lo, hi = config.model_min_logvar, config.model_max_logvar
   storage = data.storage
   bsz = config.model_batch_size
@@ -77,6 +93,12 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array
 
   opt = make_optimizer(config)
   loss_grad = jax.value_and_grad(ensemble.nll_loss)
+  if extra_loss is not None:
+    def nll_plus_extra(params, x, y, valid, rows, k):
+      nll = ensemble.nll_loss(params, x, y, valid, lo, hi)
+      extra = extra_loss(params, x, rows, valid, k)
+      return nll + extra, (nll, extra)
+    total_grad = jax.value_and_grad(nll_plus_extra, has_aux=True)
   num_batches = (n_train + bsz - 1) // bsz
 
   def score(params):
@@ -86,17 +108,25 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array
     positions = jnp.concatenate([_random_order(key, n_train, storage), jnp.zeros((bsz,), jnp.int32)])
 
     def minibatch(i, carry):
-      params, opt_state, total = carry
+      params, opt_state, total = carry[:3]
       pos = jax.lax.dynamic_slice(positions, (i * bsz,), (bsz,))
       valid = i * bsz + jnp.arange(bsz) < n_train
       rows = boot[:, pos]                                   # (E, B): each member its own rows
-      loss, grads = loss_grad(params, xn[rows], y_all[rows], valid, lo, hi)
+      if extra_loss is None:
+        loss, grads = loss_grad(params, xn[rows], y_all[rows], valid, lo, hi)
+      else:
+        (_, (loss, extra)), grads = total_grad(params, xn[rows], y_all[rows], valid, rows,
+                                               jax.random.fold_in(key, i))
       updates, opt_state = opt.update(grads, opt_state, params)
-      return optax.apply_updates(params, updates), opt_state, total + loss
+      out = (optax.apply_updates(params, updates), opt_state, total + loss)
+      return out if extra_loss is None else out + (carry[3] + extra,)
 
-    params, opt_state, total = jax.lax.fori_loop(0, num_batches, minibatch,
-                                                 (params, opt_state, jnp.float32(0)))
-    return params, opt_state, total / jnp.maximum(num_batches, 1)
+    init = (params, opt_state, jnp.float32(0))
+    if extra_loss is not None:
+      init += (jnp.float32(0),)
+    out = jax.lax.fori_loop(0, num_batches, minibatch, init)
+    count = jnp.maximum(num_batches, 1)
+    return out[0], out[1], tuple(x / count for x in out[2:])
 
   init_score = score(model.params)
   cap = config.num_epochs_train_model
@@ -109,7 +139,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array
 
   def body(c):
     key, sub = jax.random.split(c["key"])
-    params, opt_state, loss = train_epoch(c["params"], c["opt_state"], sub)
+    params, opt_state, losses = train_epoch(c["params"], c["opt_state"], sub)
     val = score(params)
     improved = jnp.any((c["best"] - val) / jnp.abs(c["best"]) > config.improvement_threshold)
     pick = lambda new, old: jax.tree.map(lambda a, b: jnp.where(improved, a, b), new, old)
@@ -118,15 +148,17 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array
                 best_params=pick(params, c["best_params"]),
                 has_snapshot=c["has_snapshot"] | improved,
                 since_update=jnp.where(improved, 0, c["since_update"] + 1),
-                loss=loss, val=val)
+                loss=losses, val=val)
 
   c = jax.lax.while_loop(cond, body, dict(
       key=k_epochs, params=model.params, opt_state=model.opt_state, epoch=jnp.int32(0),
       best=init_score, best_params=model.params, has_snapshot=jnp.bool_(False),
-      since_update=jnp.int32(0), loss=jnp.float32(0), val=init_score))
+      since_update=jnp.int32(0), loss=(jnp.float32(0),) * (1 if extra_loss is None else 2), val=init_score))
   params = jax.tree.map(lambda a, b: jnp.where(c["has_snapshot"], a, b), c["best_params"], c["params"])
   elites = jnp.argsort(c["best"])[: config.num_elites].astype(jnp.int32)
-  metrics = {"model_loss": c["loss"], "model_val_score": jnp.mean(c["val"]),
+  metrics = {"model_loss": c["loss"][0], "model_val_score": jnp.mean(c["val"]),
              "model_best_val_score": jnp.mean(c["best"]),
              "model_train_epochs": c["epoch"].astype(jnp.float32)}
+  if extra_loss is not None:
+    metrics["model_extra_loss"] = c["loss"][1]
   return ModelState(params=params, opt_state=c["opt_state"], normalizer=normalizer, elites=elites), metrics
