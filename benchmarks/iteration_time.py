@@ -26,6 +26,8 @@ import jax
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import floor  # noqa: E402  (benchmarks/floor.py: the unit operations of an epoch)
 
 
 def commit() -> str:
@@ -74,7 +76,7 @@ def exploration_for(config, source: str):
   return from_arrays(arrays, {"env": config.env, "source": "random"}), "random"
 
 
-def bench(config, seeds: int, exploration, epochs: int, warmup: int) -> dict:
+def bench(config, seeds: int, exploration, epochs: int, warmup: int, with_floor: bool = True) -> dict:
   from lazyrl import runner
   keys = runner.seed_keys(range(seeds))
   t0 = time.perf_counter()
@@ -86,6 +88,7 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int) -> dict:
   compile_s = time.perf_counter() - t0
   times = []
   returns = []
+  counts = []
   for i in range(warmup + epochs):
     t0 = time.perf_counter()
     states, metrics = compiled(states)
@@ -93,11 +96,21 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int) -> dict:
     dt = time.perf_counter() - t0
     if i >= warmup:
       times.append(dt)
+      counts.append(floor.epoch_counts(config, metrics))
     returns.append(float(np.mean(metrics["eval_return"])))
     print(f"[bench] seeds={seeds} epoch {i}: {dt:.3f}s", file=sys.stderr, flush=True)
-  return {"seeds": seeds, "epoch_s": float(np.median(times)), "epoch_times_s": times,
-          "compile_s": compile_s, "init_s": init_s, "peak_memory_bytes": peak_memory(),
-          "eval_returns": returns}
+  out = {"seeds": seeds, "epoch_s": float(np.median(times)), "epoch_times_s": times,
+         "compile_s": compile_s, "init_s": init_s, "peak_memory_bytes": peak_memory(),
+         "eval_returns": returns, "epoch_counts": counts, "floor_s": None, "epoch_over_floor": None}
+  if with_floor:  # the unit operations, timed on the same device right after (benchmarks/floor.py)
+    units = floor.measure_units(config, states, reps=5)
+    floors = [floor.floor_seconds(units, c) for c in counts]
+    out.update(units=units, floor_s=float(np.median([f for f, _ in floors])),
+               floor_parts_s=floors[int(np.argsort([f for f, _ in floors])[len(floors) // 2])][1],
+               epoch_over_floor=float(np.median([t / f for t, (f, _) in zip(times, floors)])))
+    print(f"[bench] seeds={seeds} floor {out['floor_s']:.3f}s, epoch/floor {out['epoch_over_floor']:.2f}",
+          file=sys.stderr, flush=True)
+  return out
 
 
 def main(argv=None) -> int:
@@ -116,6 +129,7 @@ def main(argv=None) -> int:
   p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
   p.add_argument("--out", default=os.path.join(HERE, "results"))
   p.add_argument("--tag", default="", help="suffix for the result file name")
+  p.add_argument("--no-floor", action="store_true", help="skip the unit-operation floor (benchmarks/floor.py)")
   args = p.parse_args(argv)
   if any(s < 1 for s in args.seeds) or args.epochs < 1 or args.warmup < 0:
     print("iteration_time.py: error: --seeds values and --epochs must be >= 1, --warmup >= 0", file=sys.stderr)
@@ -130,8 +144,8 @@ def main(argv=None) -> int:
   dev = device_name()
   os.makedirs(args.out, exist_ok=True)
   for seeds in args.seeds:
-    r = bench(config, seeds, exploration, args.epochs, args.warmup)
-    r.update(device=dev, env=args.env, algo=args.algo, floor_s=None, jax_version=jax.__version__,
+    r = bench(config, seeds, exploration, args.epochs, args.warmup, not args.no_floor)
+    r.update(device=dev, env=args.env, algo=args.algo, jax_version=jax.__version__,
              commit=commit(), date=datetime.date.today().isoformat(), overrides=args.set,
              exploration=source, host=platform.node(), cpu_count=os.cpu_count(),
              epoch_length=config.epoch_length, sac_updates_per_epoch=config.epoch_length * config.num_sac_updates_per_step)
@@ -139,7 +153,8 @@ def main(argv=None) -> int:
     name = f"iteration_{args.env}_{args.algo}_{seeds}seeds_{slug}{('_' + args.tag) if args.tag else ''}.json"
     with open(os.path.join(args.out, name), "w") as f:
       json.dump(r, f, indent=2)
-    print(json.dumps({k: r[k] for k in ("device", "env", "algo", "seeds", "epoch_s", "compile_s", "peak_memory_bytes")}))
+    print(json.dumps({k: r[k] for k in ("device", "env", "algo", "seeds", "epoch_s", "floor_s",
+                                        "epoch_over_floor", "compile_s", "peak_memory_bytes")}))
   return 0
 
 

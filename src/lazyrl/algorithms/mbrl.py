@@ -19,10 +19,6 @@ and policy buffers, add one ν sample to the model-training buffer, fit the mode
 every ``train_interval`` steps, then ``num_sac_updates_per_step`` SAC updates. There is no Python
 loop over steps or updates: the epoch is one ``lax.scan``; fits and update blocks run under
 :func:`lazyrl.jax_utils.maybe`.
-
-Beyond the paper: every epoch ends with the PDAM diagnostics (``pdam_*`` metrics, paper Lemma
-4.1; :mod:`lazyrl.algorithms.diagnostics`, switch ``pdam_diagnostics``), and ``lamps-mm``
-(experimental) is LAMPS with the value-moment model loss of :mod:`lazyrl.algorithms.mm`.
 """
 from __future__ import annotations
 
@@ -35,7 +31,6 @@ from flax import struct
 
 from lazyrl.agents import sac
 from lazyrl.agents.networks import Networks
-from lazyrl.algorithms import diagnostics, mm
 from lazyrl.data import replay
 from lazyrl.data.exploration import Exploration
 from lazyrl.envs import registry
@@ -70,7 +65,6 @@ class TrainingState:
   epoch: jax.Array
   model_metrics: Metrics     # metrics of the last model fit
   finite: jax.Array          # False once a NaN / inf was seen (see ``check_finite``)
-  mm_values: Any = None      # LAMPS-MM: mm.ValueRing of the last K value functions (else None)
 
 
 @functools.lru_cache(maxsize=None)
@@ -182,18 +176,12 @@ def init(config, key: jax.Array, exploration: Exploration | None = None) -> Trai
   if config.uses_exploration and config.exploration_to_model_buffer:
     m = config.exploration_to_model_buffer
     replay_buf = replay.add_batch(replay_buf, {k: v[:m] for k, v in nu.items()})
-  model_metrics = {k: jnp.float32(0) for k in MODEL_METRICS}
-  if config.uses_mm_loss:
-    model_metrics["model_extra_loss"] = jnp.float32(0)
-  mm_values = None
-  if config.is_mm:
-    mm_values = mm.init_ring(config.mm_num_values, sac_state.actor_params, sac_state.critic_params)
   return TrainingState(
       key=k_next, sac=sac_state, model=model, replay=replay_buf, policy=policy_buf, sac_buffer=sac_buf,
       nu=nu, env_state=env_state, episode_step=jnp.int32(0), needs_reset=jnp.bool_(True),
       env_steps=jnp.int32(0),
-      epoch=jnp.int32(0), model_metrics=model_metrics,
-      finite=jnp.bool_(True), mm_values=mm_values)
+      epoch=jnp.int32(0), model_metrics={k: jnp.float32(0) for k in MODEL_METRICS},
+      finite=jnp.bool_(True))
 
 
 # ---- pieces of one real step ----------------------------------------------------------------
@@ -222,10 +210,7 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
   """Step 4: fit the ensemble on D, then branched rollouts into the SAC buffer."""
   spec, _, networks, _, _ = components(config)
   key, k_fit, k_coin, k_start, k_nu, k_roll = jax.random.split(state.key, 6)
-  extra = None
-  if config.uses_mm_loss:  # LAMPS-MM: value-moment loss over the ring of past value functions
-    extra = mm.make_value_moment_loss(config, networks, spec.termination, state.mm_values, state.replay)
-  model, fit_metrics = training.fit(config, state.model, state.replay, k_fit, extra_loss=extra)
+  model, fit_metrics = training.fit(config, state.model, state.replay, k_fit)
   n = config.rollout_batch_size
   if config.is_sysid:
     start = replay.sample(state.policy, k_start, n)["obs"]
@@ -295,6 +280,17 @@ def _begin_epoch(config, state: TrainingState) -> TrainingState:
   return state.replace(sac_buffer=sac_buf, needs_reset=jnp.bool_(True))
 
 
+def _count_model_work(config, work: Metrics, fitted: jax.Array, state: TrainingState) -> Metrics:
+  """Counts a fit, its model epochs and minibatch steps (what ``benchmarks/floor.py`` counts)."""
+  n = state.replay.size
+  n_train = n - jnp.floor(n.astype(jnp.float32) * config.validation_ratio).astype(jnp.int32)
+  epochs = jnp.where(fitted, state.model_metrics["model_train_epochs"], 0.0)
+  batches = ((n_train + config.model_batch_size - 1) // config.model_batch_size).astype(jnp.float32)
+  return {"model_fits": work["model_fits"] + fitted.astype(jnp.float32),
+          "model_epochs": work["model_epochs"] + epochs,
+          "model_minibatches": work["model_minibatches"] + epochs * batches}
+
+
 def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   """Exactly one training epoch of ``config.algo`` (spec §1.5 loop body), then evaluation.
 
@@ -302,9 +298,7 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   ``eval_return`` (and ``success_rate`` where the env reports it), ``env_steps`` (as the paper's
   code logs it: x2 for MBPO-SysID), the last model fit's ``model_*``, the epoch's mean SAC
   ``critic_loss``, ``actor_loss``, ``alpha_loss``, ``entropy``, ``batch_reward``, the final
-  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` and ``nonfinite``; with
-  ``pdam_diagnostics`` the ``pdam_*`` terms (:mod:`lazyrl.algorithms.diagnostics`), for LAMPS-MM
-  ``model_extra_loss`` (the weighted value-moment loss of the last fit).
+  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` and ``nonfinite``.
   """
   TRACE_COUNT["lamps_step"] += 1
   spec = components(config)[0]
@@ -312,22 +306,16 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   acc0 = {k: jnp.float32(0) for k in SAC_METRICS} | {"alpha": state.sac.alpha, "updates": jnp.int32(0)}
 
   def step(carry, _):
-    state, acc = carry
+    state, acc, work = carry
     state = _real_step(config, state)
     due = (state.env_steps + 1) % config.train_interval == 0
     state = maybe(due, functools.partial(_fit_and_rollout, config), state)
+    work = _count_model_work(config, work, due, state)
     state, acc = _sac_updates(config, state, acc)
-    return (state.replace(env_steps=state.env_steps + 1), acc), None
+    return (state.replace(env_steps=state.env_steps + 1), acc, work), None
 
-  (state, acc), _ = jax.lax.scan(step, (state, acc0), None, length=config.epoch_length)
-  extra_metrics = {}
-  if config.pdam_diagnostics:  # key folded off the state's key: the training stream is unchanged
-    extra_metrics = diagnostics.pdam_metrics(
-        config, components(config)[2], spec.termination, state.sac, state.model, state.nu, state.replay,
-        state.policy, jax.random.fold_in(state.key, diagnostics.KEY_TAG))
-  if config.is_mm:
-    state = state.replace(mm_values=mm.push(state.mm_values, state.epoch, state.sac.actor_params,
-                                            state.sac.critic_params, state.sac.alpha))
+  work0 = {"model_fits": jnp.float32(0), "model_epochs": jnp.float32(0), "model_minibatches": jnp.float32(0)}
+  (state, acc, work), _ = jax.lax.scan(step, (state, acc0, work0), None, length=config.epoch_length)
   key, k_eval = jax.random.split(state.key)
   evaluation = evaluate(config, state, k_eval, config.num_eval_episodes)
   count = jnp.maximum(acc["updates"], 1).astype(jnp.float32)
@@ -337,7 +325,6 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
     finite &= (all_finite(metrics) & all_finite(state.sac.actor_params)
                & all_finite(state.sac.critic_params) & jnp.isfinite(evaluation["eval_return"]))
   metrics.update(state.model_metrics)
-  metrics.update(extra_metrics)
   metrics.update(
       eval_return=evaluation["eval_return"],
       env_steps=(state.env_steps * config.env_steps_multiplier).astype(jnp.float32),
@@ -345,6 +332,7 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
       alpha=acc["alpha"], sac_updates=acc["updates"].astype(jnp.float32),
       rollout_length=rollouts.rollout_length(config, state.epoch).astype(jnp.float32),
       sac_buffer_size=state.sac_buffer.size.astype(jnp.float32),
+      **work,  # the epoch's model work: fits, model epochs, minibatch steps
       nonfinite=(~finite).astype(jnp.float32))
   if spec.reports_success:
     metrics["success_rate"] = evaluation["success_rate"]

@@ -1,0 +1,248 @@
+#!/usr/bin/env python
+"""The floor of one LAMPS epoch: its unit operations timed alone, on the same device, in one run.
+
+    python benchmarks/floor.py --env ant --seeds 1 5
+    python benchmarks/floor.py --env halfcheetah --seeds 1 --set sac_hidden_size=256
+
+An epoch (spec §1.5) is made of five kinds of work. Each is timed here inside a ``lax.scan`` with
+nothing else in it, vmapped over the seeds exactly as the epoch is:
+
+==================  ==========================================================  =====================
+unit                one iteration                                               count per epoch
+==================  ==========================================================  =====================
+``sac_update``      sample a batch (and the actor's batch) + critic, actor and  ``sac_updates``
+                    α update + Polyak (``sac_batch_size``, ``sac_hidden_size``)
+``model_step``      one ensemble minibatch: gather, NLL gradient, Adam          ``model_minibatches``
+``model_epoch``     per model epoch: the shuffle of the data and the holdout    ``model_epochs``
+                    score
+``rollout_step``    one branched-rollout step of ``rollout_batch_size`` starts  ``model_fits`` × length
+                    (policy sample, elite sample, termination, masked insert)
+``env_step``        one real env step with the mean action (batch = seeds)      ``epoch_length``
+``eval_step``       one evaluation step (batch = seeds × eval episodes)         ``episode_length``
+==================  ==========================================================  =====================
+
+The floor of an epoch is Σ count × unit time, with the counts that epoch really had (from its
+metrics; :func:`floor_seconds`). ``iteration_time.py`` reports measured epoch time / floor. What
+the floor leaves out: per-fit work that is not per minibatch or per model epoch (the normalizer
+over the buffer, the bootstrap draw, elite selection), the SAC-buffer resize, and the host.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+UNITS = ("sac_update", "model_step", "model_epoch", "rollout_step", "env_step", "eval_step")
+
+
+def device_slug(dev: str) -> str:
+  """'cpu', 'h100', 'h200': the file-name tag of a device."""
+  return "cpu" if dev == "cpu" else dev.split()[1].lower() if len(dev.split()) > 1 else dev.lower()
+
+
+def _filled(ring):
+  """The ring with every row of its logical capacity counted as data (zeros are fine to time)."""
+  return ring.replace(size=ring.capacity)
+
+
+def unit_functions(config):
+  """``{unit: (fn, pick, iterations)}`` for one seed.
+
+  ``fn(state, carry, key) -> carry`` is scanned ``iterations`` times over ``carry = pick(state)``,
+  the part of the state the unit writes; the rest of the state is read-only (not copied).
+  """
+  from lazyrl.algorithms import mbrl
+  from lazyrl.data import replay
+  from lazyrl.models import ensemble, training
+
+  spec, env, networks, update, advantage = mbrl.components(config)
+  bsz = config.sac_batch_size
+  lo, hi = config.model_min_logvar, config.model_max_logvar
+  opt = training.make_optimizer(config)
+  loss_grad = jax.value_and_grad(ensemble.nll_loss)
+
+  def sac_update(state, sac_state, key):
+    k_model, k_actor, k_nu, k_coin, k_up = jax.random.split(key, 5)
+    batch = replay.sample(state.sac_buffer, k_model, bsz)
+    actor_batch = batch
+    if advantage:
+      if config.actor_state_source == "exploration":
+        actor_batch = mbrl._sample_nu(state, k_nu, bsz)  # pylint: disable=protected-access
+      else:
+        actor_batch = replay.sample(state.policy, k_actor, bsz)
+        if config.actor_state_source == "mixture" and config.policy_exp_ratio > 0:
+          use_nu = jax.random.uniform(k_coin) < config.policy_exp_ratio
+          actor_batch = jax.tree.map(lambda a, b: jnp.where(use_nu, a, b),
+                                     mbrl._sample_nu(state, k_nu, bsz), actor_batch)  # pylint: disable=protected-access
+    s, _ = update(sac_state, batch, actor_batch, k_up)
+    return s
+
+  def model_step(state, model, key):
+    data = state.replay
+    rows = jax.random.randint(key, (config.ensemble_size, config.model_batch_size), 0, data.storage)
+    d = {k: v[rows] for k, v in data.data.items()}  # (E, B, ...): each member its own rows
+    x = jnp.concatenate([d["obs"], d["action"]], axis=-1)
+    y = ensemble.targets(d["obs"], d["next_obs"], d["reward"])
+    valid = jnp.ones((config.model_batch_size,), bool)
+    _, grads = loss_grad(model.params, model.normalizer(x), y, valid, lo, hi)
+    updates, opt_state = opt.update(grads, model.opt_state, model.params)
+    return model.replace(params=optax.apply_updates(model.params, updates), opt_state=opt_state)
+
+  def model_epoch(state, model, key):
+    data = state.replay
+    order = training._random_order(key, data.size, data.storage)  # pylint: disable=protected-access
+    v_max = data.storage if config.validation_ratio == 0 else int(data.storage * config.validation_ratio) + 1
+    idx = order[:v_max]
+    x = jnp.concatenate([data.data["obs"][idx], data.data["action"][idx]], axis=-1)
+    y = ensemble.targets(data.data["obs"][idx], data.data["next_obs"][idx], data.data["reward"][idx])
+    val = ensemble.mse_score(model.params, model.normalizer(x), y, jnp.ones((v_max,), bool), lo, hi)
+    # Feed the score back so the work is not dead code (a no-op on the parameters' values).
+    params = jax.tree.map(lambda p: p + 0.0 * jnp.sum(val), model.params)
+    return model.replace(params=params)
+
+  def rollout_step(state, sac_buffer, key):
+    k_act, k_model = jax.random.split(key)
+    model = state.model
+    obs = state.replay.data["obs"][:config.rollout_batch_size]  # start states: drawn once per rollout
+    action, _ = networks.sample(state.sac.actor_params, obs, k_act)
+    next_obs, reward = ensemble.sample_next(model.params, model.normalizer, model.elites, obs, action,
+                                            k_model, lo, hi)
+    done = jax.vmap(spec.termination)(next_obs)
+    return replay.add_batch(sac_buffer, dict(obs=obs, action=action, reward=reward,
+                                                  next_obs=next_obs, done=done), mask=~done)
+
+  def env_step(state, carry, key):
+    env_state, t, reset = carry
+    act = lambda obs: networks.mean_action(state.sac.actor_params, obs[None])[0]
+    env_state, t, reset, _ = mbrl.env_step(config, env_state, t, reset, act, key)
+    return env_state, t, reset
+
+  def eval_step(state, env_state, key):
+    del key
+    def one(s):
+      a = networks.mean_action(state.sac.actor_params, s.obs[None])[0]
+      return env.step(s, a)
+    # The evaluation's batch: num_eval_episodes envs per seed (started from the training env state).
+    envs = jax.tree.map(lambda x: jnp.broadcast_to(x, (config.num_eval_episodes,) + x.shape), env_state)
+    return jax.tree.map(lambda x: x[0], jax.vmap(one)(envs))
+
+  model = lambda st: st.model
+  return {"sac_update": (sac_update, lambda st: st.sac, 200), "model_step": (model_step, model, 200),
+          "model_epoch": (model_epoch, model, 20),
+          "rollout_step": (rollout_step, lambda st: st.sac_buffer, 25),
+          "env_step": (env_step, lambda st: (st.env_state, st.episode_step, st.needs_reset), 200),
+          "eval_step": (eval_step, lambda st: st.env_state, 200)}
+
+
+def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) -> dict[str, dict]:
+  """Times every unit on ``states`` (the vmapped initial states of the seeds).
+
+  Returns ``{unit: {"per_iteration_s", "compile_s", "iterations", "times_s"}}``: the median over
+  ``reps`` runs of the scan, divided by its iteration count.
+  """
+  seeds = int(states.env_steps.shape[0])
+  states = states.replace(sac_buffer=jax.vmap(_filled)(states.sac_buffer),
+                          replay=jax.vmap(_filled)(states.replay),
+                          policy=jax.vmap(_filled)(states.policy))
+  fns = unit_functions(config)
+  out = {}
+  for name in units:
+    fn, pick, iters = fns[name]
+
+    def run(states, carry, key, fn=fn, iters=iters):
+      def body(c, k):
+        return jax.vmap(fn)(states, c, jax.random.split(k, seeds)), None
+      return jax.lax.scan(body, carry, jax.random.split(key, iters))[0]
+
+    fresh = lambda: jax.tree.map(jnp.copy, jax.vmap(pick)(states))  # donated: written in place
+    t0 = time.perf_counter()
+    compiled = jax.jit(run, donate_argnums=1).lower(states, fresh(), jax.random.key(0)).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(states, fresh(), jax.random.key(1)))  # warm-up
+    times = []
+    for r in range(reps):
+      carry = jax.block_until_ready(fresh())
+      t0 = time.perf_counter()
+      jax.block_until_ready(compiled(states, carry, jax.random.key(2 + r)))
+      times.append(time.perf_counter() - t0)
+    out[name] = {"per_iteration_s": float(np.median(times)) / iters, "compile_s": compile_s,
+                 "iterations": iters, "times_s": times}
+    print(f"[floor] seeds={seeds} {name}: {1e3 * out[name]['per_iteration_s']:.4f} ms/iteration "
+          f"(compile {compile_s:.1f}s)", file=log, flush=True)
+  return out
+
+
+def epoch_counts(config, metrics) -> dict[str, float]:
+  """How many of each unit one epoch did, from its metrics (means over seeds)."""
+  mean = lambda k: float(np.mean(np.asarray(metrics[k])))
+  fits = mean("model_fits") if "model_fits" in metrics else config.trains_per_epoch
+  if "model_minibatches" in metrics:
+    minibatches, model_epochs = mean("model_minibatches"), mean("model_epochs")
+  else:  # older metrics: the last fit's epochs for every fit of the epoch (an over-estimate)
+    n_train = mean("replay_size") * (1 - config.validation_ratio) if "replay_size" in metrics else 0.0
+    model_epochs = fits * mean("model_train_epochs")
+    minibatches = model_epochs * np.ceil(n_train / config.model_batch_size)
+  return {"sac_update": mean("sac_updates"), "model_step": minibatches, "model_epoch": model_epochs,
+          "rollout_step": fits * mean("rollout_length"), "env_step": float(config.epoch_length),
+          "eval_step": float(config.episode_length)}
+
+
+def floor_seconds(units: dict[str, dict], counts: dict[str, float]) -> tuple[float, dict[str, float]]:
+  """Σ count × unit time, and the seconds per unit."""
+  parts = {k: counts[k] * units[k]["per_iteration_s"] for k in units if k in counts}
+  return float(sum(parts.values())), parts
+
+
+def main(argv=None) -> int:
+  from lazyrl import config as cfg
+  from lazyrl import runner
+  from lazyrl.config import ALGOS
+  from lazyrl.envs.registry import env_names
+  from lazyrl.errors import LazyRLError
+  import iteration_time  # pylint: disable=import-outside-toplevel
+
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p.add_argument("--env", required=True, choices=env_names())
+  p.add_argument("--algo", default="lamps", choices=ALGOS)
+  p.add_argument("--seeds", type=int, nargs="+", default=[1, 5])
+  p.add_argument("--reps", type=int, default=5, help="timed runs per unit (median reported)")
+  p.add_argument("--exploration", default="random", help="'default', 'random' or a path")
+  p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+  p.add_argument("--out", default=os.path.join(HERE, "results"))
+  args = p.parse_args(argv)
+  if any(s < 1 for s in args.seeds) or args.reps < 1:
+    print("floor.py: error: --seeds values and --reps must be >= 1", file=sys.stderr)
+    return 2
+  try:
+    config = cfg.make_config(args.env, args.algo, **dict(cfg.parse_override(s) for s in args.set))
+    exploration, source = iteration_time.exploration_for(config, args.exploration)
+  except LazyRLError as e:
+    print(f"floor.py: error: {e}", file=sys.stderr)
+    return 2
+  os.makedirs(args.out, exist_ok=True)
+  dev = iteration_time.device_name()
+  for seeds in args.seeds:
+    states = runner.init_seeds(config, runner.seed_keys(range(seeds)), exploration)
+    units = measure_units(config, states, args.reps)
+    r = {"device": dev, "env": args.env, "algo": args.algo, "seeds": seeds, "units": units,
+         "overrides": args.set, "exploration": source, "jax_version": jax.__version__,
+         "commit": iteration_time.commit()}
+    name = f"floor_{args.env}_{args.algo}_{seeds}seeds_{device_slug(dev)}.json"
+    with open(os.path.join(args.out, name), "w") as f:
+      json.dump(r, f, indent=2)
+    print(json.dumps({"seeds": seeds, **{k: v["per_iteration_s"] for k, v in units.items()}}))
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
