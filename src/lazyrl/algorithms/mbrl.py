@@ -19,6 +19,10 @@ and policy buffers, add one ν sample to the model-training buffer, fit the mode
 every ``train_interval`` steps, then ``num_sac_updates_per_step`` SAC updates. There is no Python
 loop over steps or updates: the epoch is one ``lax.scan``; fits and update blocks run under
 :func:`lazyrl.jax_utils.maybe`.
+
+Beyond the paper: every epoch ends with the PDAM diagnostics (``pdam_*`` metrics, paper Lemma
+4.1; :mod:`lazyrl.algorithms.diagnostics`, switch ``pdam_diagnostics``), and ``lamps-mm``
+(experimental) is LAMPS with the value-moment model loss of :mod:`lazyrl.algorithms.mm`.
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ from flax import struct
 
 from lazyrl.agents import sac
 from lazyrl.agents.networks import Networks
+from lazyrl.algorithms import diagnostics, mm
 from lazyrl.data import replay
 from lazyrl.data.exploration import Exploration
 from lazyrl.envs import registry
@@ -65,6 +70,7 @@ class TrainingState:
   epoch: jax.Array
   model_metrics: Metrics     # metrics of the last model fit
   finite: jax.Array          # False once a NaN / inf was seen (see ``check_finite``)
+  mm_values: Any = None      # LAMPS-MM: mm.ValueRing of the last K value functions (else None)
 
 
 @functools.lru_cache(maxsize=None)
@@ -176,12 +182,18 @@ def init(config, key: jax.Array, exploration: Exploration | None = None) -> Trai
   if config.uses_exploration and config.exploration_to_model_buffer:
     m = config.exploration_to_model_buffer
     replay_buf = replay.add_batch(replay_buf, {k: v[:m] for k, v in nu.items()})
+  model_metrics = {k: jnp.float32(0) for k in MODEL_METRICS}
+  if config.uses_mm_loss:
+    model_metrics["model_extra_loss"] = jnp.float32(0)
+  mm_values = None
+  if config.is_mm:
+    mm_values = mm.init_ring(config.mm_num_values, sac_state.actor_params, sac_state.critic_params)
   return TrainingState(
       key=k_next, sac=sac_state, model=model, replay=replay_buf, policy=policy_buf, sac_buffer=sac_buf,
       nu=nu, env_state=env_state, episode_step=jnp.int32(0), needs_reset=jnp.bool_(True),
       env_steps=jnp.int32(0),
-      epoch=jnp.int32(0), model_metrics={k: jnp.float32(0) for k in MODEL_METRICS},
-      finite=jnp.bool_(True))
+      epoch=jnp.int32(0), model_metrics=model_metrics,
+      finite=jnp.bool_(True), mm_values=mm_values)
 
 
 # ---- pieces of one real step ----------------------------------------------------------------
@@ -210,7 +222,10 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
   """Step 4: fit the ensemble on D, then branched rollouts into the SAC buffer."""
   spec, _, networks, _, _ = components(config)
   key, k_fit, k_coin, k_start, k_nu, k_roll = jax.random.split(state.key, 6)
-  model, fit_metrics = training.fit(config, state.model, state.replay, k_fit)
+  extra = None
+  if config.uses_mm_loss:  # LAMPS-MM: value-moment loss over the ring of past value functions
+    extra = mm.make_value_moment_loss(config, networks, spec.termination, state.mm_values, state.replay)
+  model, fit_metrics = training.fit(config, state.model, state.replay, k_fit, extra_loss=extra)
   n = config.rollout_batch_size
   if config.is_sysid:
     start = replay.sample(state.policy, k_start, n)["obs"]
@@ -298,7 +313,9 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   ``eval_return`` (and ``success_rate`` where the env reports it), ``env_steps`` (as the paper's
   code logs it: x2 for MBPO-SysID), the last model fit's ``model_*``, the epoch's mean SAC
   ``critic_loss``, ``actor_loss``, ``alpha_loss``, ``entropy``, ``batch_reward``, the final
-  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` and ``nonfinite``.
+  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` and ``nonfinite``; with
+  ``pdam_diagnostics`` the ``pdam_*`` terms (:mod:`lazyrl.algorithms.diagnostics`), for LAMPS-MM
+  ``model_extra_loss`` (the weighted value-moment loss of the last fit).
   """
   TRACE_COUNT["lamps_step"] += 1
   spec = components(config)[0]
@@ -316,6 +333,14 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
 
   work0 = {"model_fits": jnp.float32(0), "model_epochs": jnp.float32(0), "model_minibatches": jnp.float32(0)}
   (state, acc, work), _ = jax.lax.scan(step, (state, acc0, work0), None, length=config.epoch_length)
+  extra_metrics = {}
+  if config.pdam_diagnostics:  # key folded off the state's key: the training stream is unchanged
+    extra_metrics = diagnostics.pdam_metrics(
+        config, components(config)[2], spec.termination, state.sac, state.model, state.nu, state.replay,
+        state.policy, jax.random.fold_in(state.key, diagnostics.KEY_TAG))
+  if config.is_mm:
+    state = state.replace(mm_values=mm.push(state.mm_values, state.epoch, state.sac.actor_params,
+                                            state.sac.critic_params, state.sac.alpha))
   key, k_eval = jax.random.split(state.key)
   evaluation = evaluate(config, state, k_eval, config.num_eval_episodes)
   count = jnp.maximum(acc["updates"], 1).astype(jnp.float32)
@@ -325,6 +350,7 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
     finite &= (all_finite(metrics) & all_finite(state.sac.actor_params)
                & all_finite(state.sac.critic_params) & jnp.isfinite(evaluation["eval_return"]))
   metrics.update(state.model_metrics)
+  metrics.update(extra_metrics)
   metrics.update(
       eval_return=evaluation["eval_return"],
       env_steps=(state.env_steps * config.env_steps_multiplier).astype(jnp.float32),
