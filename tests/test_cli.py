@@ -39,6 +39,13 @@ def hc_file(tmp_path_factory):
     (["--env", "ant", "--set", "bogus=1"], "unknown config field 'bogus'"),
     (["--env", "ant", "--set", "patience=abc"], "'patience' must be an integer"),
     (["--env", "ant", "--set", "num_elites=9"], "num_elites (9) must be <= ensemble_size (7)"),
+    (["--env", "ant", "--backend", "warp"], "invalid choice: 'warp'"),
+    (["--env", "ant", "--set", "sac_lr=fast"], "'sac_lr' must be a number"),
+    (["--env", "ant", "--set", "check_finite=maybe"], "'check_finite' must be a bool"),
+    (["--env", "ant", "--set", "rollout_schedule=[1,2]"], "'rollout_schedule' must be 4 integers"),
+    (["--env", "ant", "--set", "patience"], "--set expects key=value"),
+    (["--env", "ant", "--set", "inject_nonfinite_quantity=loss"], "inject_nonfinite_quantity 'loss' is invalid"),
+    (["--env", "ant", "--set", "inject_nonfinite_epoch=-2"], "inject_nonfinite_epoch must be -1 (off)"),
     (["--env", "ant", "--exploration", "/nonexistent/file.npz"], "does not exist"),
     (["--resume", "/nonexistent/run"], "does not exist"),
     ([], "--env is required"),
@@ -69,3 +76,39 @@ def test_refuses_out_dir_with_another_run(hc_file, tmp_path, capsys):
   code, err = run(["--env", "halfcheetah", "--exploration", hc_file, "--out", str(out)], capsys)
   assert code == 2 and "holds a different run" in err[-1] and "--overwrite" in err[-1]
   assert json.loads((out / "config.json").read_text())["config"] == {"env": "ant"}  # untouched
+
+
+def _write_npz(path, arrays, env="halfcheetah"):
+  """A dataset file written by hand (save_exploration refuses bad arrays)."""
+  import numpy as np  # pylint: disable=import-outside-toplevel
+  np.savez(path, metadata=np.asarray(json.dumps({"env": env, "source": "test"})), **arrays)
+
+
+@pytest.mark.parametrize("damage,needle", [
+    (lambda a: a.update(observations=a["observations"][:, :5], next_observations=a["next_observations"][:, :5]),
+     "observations are 5-D but env 'halfcheetah' has 17-D observations"),
+    (lambda a: a.update(actions=a["actions"][:-1]), "'actions' has shape (59, 6), expected (60, D)"),
+    (lambda a: a["rewards"].__setitem__(3, float("nan")), "'rewards' holds non-finite values"),
+    (lambda a: a["observations"].__setitem__((0, 0), float("inf")), "'observations' holds non-finite values"),
+])
+def test_exploration_file_with_bad_arrays(damage, needle, tmp_path, capsys):
+  arrays = random_arrays("halfcheetah")
+  damage(arrays)
+  bad = tmp_path / "bad.npz"
+  _write_npz(bad, arrays)
+  code, err = run(["--env", "halfcheetah", "--exploration", str(bad), "--out", str(tmp_path / "run")], capsys)
+  assert code == 2 and needle in err[-1], err
+  assert not any("Traceback" in line for line in err)
+  assert not (tmp_path / "run").exists()  # nothing was created
+
+
+def test_resume_of_a_directory_that_is_not_a_run(tmp_path, capsys):
+  code, err = run(["--resume", str(tmp_path)], capsys)
+  assert code == 2 and len(err) == 1 and "is not a lazyrl run directory (no config.json)" in err[0]
+
+
+def test_resume_of_a_damaged_run_file(tmp_path, capsys):
+  (tmp_path / "config.json").write_text('{"config": {"env": "ant"')  # cut short
+  code, err = run(["--resume", str(tmp_path)], capsys)
+  assert code == 2 and len(err) == 1 and "config.json is damaged" in err[0]
+  assert (tmp_path / "config.json").read_text() == '{"config": {"env": "ant"'

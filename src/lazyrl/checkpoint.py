@@ -6,10 +6,17 @@ two items: ``state`` (the :class:`~lazyrl.algorithms.mbrl.TrainingState` pytree,
 epoch, so that ``metrics.csv`` can be rebuilt exactly on resume). Orbax writes a step into a
 temporary directory and renames it when complete, so a crash mid-write leaves the previous step as
 the latest; the unfinished temporary directory is ignored (with a warning) and removed.
+
+Testing aid: with ``LAZYRL_TEST_CHECKPOINT_PAUSE=STEP:SECONDS`` in the environment, the write of
+step ``STEP`` sleeps ``SECONDS`` after all its files are written and before it is committed
+(renamed), printing one line to stderr first, so a test can kill the process mid-write. Unset (the
+default), orbax's own temporary-path class is used unchanged.
 """
 from __future__ import annotations
 
+import asyncio
 import os
+import sys
 import shutil
 import warnings
 from typing import Any
@@ -29,9 +36,35 @@ def _version() -> str:
   return __version__
 
 
+PAUSE_ENV = "LAZYRL_TEST_CHECKPOINT_PAUSE"
+
+
+def _pausing_tmp_class():
+  """The test hook of the module docstring: None unless ``$LAZYRL_TEST_CHECKPOINT_PAUSE`` is set."""
+  spec = os.environ.get(PAUSE_ENV)
+  if not spec:
+    return None
+  step, _, seconds = spec.partition(":")
+  try:
+    step, seconds = int(step), float(seconds)
+  except ValueError:
+    raise CheckpointError(f"{PAUSE_ENV} must be STEP:SECONDS, got {spec!r}") from None
+
+  class PausingTemporaryPath(ocp.path.atomicity.AtomicRenameTemporaryPath):
+    async def finalize(self, *args, **kwargs):
+      if self.get_final().name == str(step):
+        print(f"lazyrl: {PAUSE_ENV}: step {step} written, pausing {seconds} s before its commit",
+              file=sys.stderr, flush=True)
+        await asyncio.sleep(seconds)
+      return await super().finalize(*args, **kwargs)
+
+  return PausingTemporaryPath
+
+
 def _manager(directory: str, keep: int = 2) -> ocp.CheckpointManager:
   options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True,
-                                         enable_async_checkpointing=False)
+                                         enable_async_checkpointing=False,
+                                         temporary_path_class=_pausing_tmp_class())
   return ocp.CheckpointManager(os.path.abspath(directory), options=options,
                                item_names=("state", "meta"))
 
@@ -94,18 +127,30 @@ def read_meta(directory: str, epoch: int | None = None) -> dict[str, Any]:
     mngr.close()
 
 
-def restore(directory: str, like: Any, epoch: int | None = None) -> tuple[Any, dict[str, Any]]:
+def _differences(a: Any, b: Any) -> str:
+  if isinstance(a, dict) and isinstance(b, dict):
+    return ", ".join(sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k)))
+  return f"{a!r} vs {b!r}"
+
+
+def restore(directory: str, like: Any, epoch: int | None = None,
+            expect: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
   """Restores the state (with the structure, shapes and dtypes of ``like``) and its meta.
 
   ``like`` may be concrete arrays or ``jax.ShapeDtypeStruct``s (``jax.eval_shape`` of the init).
   Raises :class:`CheckpointError` when there is no checkpoint, it comes from another lazyrl
-  version or format, or its arrays do not match ``like``.
+  version or format, a meta entry differs from ``expect`` (e.g. ``{"config": ..., "seeds": ...}``;
+  entries the checkpoint lacks are not checked), or its arrays do not match ``like``.
   """
   meta = read_meta(directory, epoch)
   if meta.get("checkpoint_format") != FORMAT or meta.get("lazyrl_version") != _version():
     raise CheckpointError(
         f"checkpoint in {directory} was written by lazyrl {meta.get('lazyrl_version')!r} "
         f"(format {meta.get('checkpoint_format')!r}); this is lazyrl {_version()} (format {FORMAT})")
+  for name, want in (expect or {}).items():
+    if name in meta and meta[name] != want:
+      raise CheckpointError(f"checkpoint {meta.get('epoch')} in {directory} belongs to another run: its "
+                            f"{name} differs ({_differences(meta[name], want)})")
   epoch = int(meta["epoch"])
   leaves, treedef = jax.tree.flatten(jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), like))
   abstract = _stored_leaves(leaves)

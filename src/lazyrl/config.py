@@ -37,6 +37,10 @@ ALGOS = ("lamps", "mbpo", "mbpo-sysid", "mbpo-sysid-2x", "lamps-mm")
 SAC_POLICIES = ("gaussian", "deterministic")
 ACTOR_STATE_SOURCES = ("mixture", "exploration", "policy_buffer")
 SYSID_PRESETS = ("paper", "repo")
+# What ``check_finite`` watches inside the compiled epoch; bit i of the ``nonfinite`` metric is
+# quantity i (lazyrl.algorithms.mbrl.fault_names decodes it).
+NONFINITE_QUANTITIES = ("model_loss", "model_params", "model_predictions", "sac_loss", "actor_params",
+                        "critic_params", "eval_return")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,6 +106,10 @@ class Config:
 
   # Diagnostics.
   check_finite: bool = True             # flag NaN/inf in losses, parameters and predictions
+  # Testing aid (never set in real runs): at epoch ``inject_nonfinite_epoch`` (0-based; -1 = off),
+  # lamps_step makes ``inject_nonfinite_quantity`` (one of NONFINITE_QUANTITIES) NaN.
+  inject_nonfinite_epoch: int = -1
+  inject_nonfinite_quantity: str = "model_loss"
   # PDAM terms (paper Lemma 4.1, lazyrl.pdam) estimated at every epoch end.
   pdam_diagnostics: bool = True
   pdam_batch_size: int = 1024           # rows of ν and of the policy buffer per estimate
@@ -360,6 +368,11 @@ def validate(config: Config) -> Config:
   need(c.num_elites <= c.ensemble_size,
        f"num_elites ({c.num_elites}) must be <= ensemble_size ({c.ensemble_size})")
   need(c.model_min_logvar < c.model_max_logvar, "model_min_logvar must be < model_max_logvar")
+  need(c.inject_nonfinite_epoch >= -1,
+       f"inject_nonfinite_epoch must be -1 (off) or an epoch >= 0, got {c.inject_nonfinite_epoch!r}")
+  need(c.inject_nonfinite_quantity in NONFINITE_QUANTITIES,
+       f"inject_nonfinite_quantity {c.inject_nonfinite_quantity!r} is invalid; valid choices: "
+       f"{', '.join(NONFINITE_QUANTITIES)}")
   need(c.num_epochs_train_model is None or c.num_epochs_train_model >= 1,
        f"num_epochs_train_model must be None or >= 1, got {c.num_epochs_train_model!r}")
   need(c.model_train_interval is None or c.model_train_interval >= 1,

@@ -20,7 +20,7 @@ import numpy as np
 from lazyrl import checkpoint
 from lazyrl import logging as runlog
 from lazyrl import plotting
-from lazyrl.algorithms.mbrl import init, lamps_step
+from lazyrl.algorithms.mbrl import fault_names, init, lamps_step
 from lazyrl.config import Config, config_from_dict
 from lazyrl.data.exploration import Exploration
 from lazyrl.errors import CheckpointError, LazyRLError
@@ -97,16 +97,26 @@ def prepare_dir(out_dir: str, record: dict, overwrite: bool) -> None:
 
 
 def check_finite(metrics: dict[str, np.ndarray], seeds: Sequence[int], epoch: int) -> None:
-  """Raises :class:`NumericalFault` naming the first seed, the epoch and the quantity at fault."""
-  bad = np.asarray(metrics["nonfinite"]) > 0
-  for name, v in sorted(metrics.items()):
+  """Raises :class:`NumericalFault` naming the first seed, the epoch and the quantities at fault.
+
+  ``nonfinite`` is the bitmask of ``NONFINITE_QUANTITIES`` set inside the compiled epoch
+  (:func:`lazyrl.algorithms.mbrl.fault_names`); any other non-finite metric is named too.
+  """
+  mask = np.nan_to_num(np.asarray(metrics["nonfinite"], np.float64), nan=1.0).astype(np.int64)
+  bad = mask > 0
+  for v in metrics.values():
     bad |= ~np.isfinite(np.asarray(v))
   if not bad.any():
     return
   i = int(np.argmax(bad))
-  quantities = [k for k, v in sorted(metrics.items()) if not np.isfinite(np.asarray(v)[i])]
-  what = ", ".join(quantities) if quantities else "network or model parameters"
-  raise NumericalFault(f"non-finite values (NaN/inf) in seed {seeds[i]} at epoch {epoch}: {what}")
+  names = fault_names(mask[i])
+  others = [k for k, v in sorted(metrics.items()) if not np.isfinite(np.asarray(v)[i])]
+  what = ", ".join(names) if names else "metrics " + ", ".join(others)
+  if names and others:
+    what += f" (non-finite metrics: {', '.join(others)})"
+  also = [int(seeds[j]) for j in np.flatnonzero(bad) if j != i]
+  where = f"seed {seeds[i]}" + (f" (also seeds {', '.join(map(str, also))})" if also else "")
+  raise NumericalFault(f"non-finite values (NaN/inf) in {where} at epoch {epoch}: {what}")
 
 
 def train(config: Config, seeds: Sequence[int], exploration: Exploration | None, out_dir: str,
@@ -132,7 +142,8 @@ def train(config: Config, seeds: Sequence[int], exploration: Exploration | None,
     if checkpoint.latest_epoch(ckpt_dir) is None:
       states = init_states(keys, exploration)
     else:
-      states, meta = checkpoint.restore(ckpt_dir, like)
+      states, meta = checkpoint.restore(ckpt_dir, like,
+                                        expect={"config": record["config"], "seeds": record["seeds"]})
       start = int(meta["epoch"])
       rows = meta["rows"]
   else:
@@ -154,16 +165,19 @@ def train(config: Config, seeds: Sequence[int], exploration: Exploration | None,
       for r in new_rows:
         r["wall_s"] = time.perf_counter() - t0
       rows.extend(new_rows)
+      if (epoch + 1) % checkpoint_every == 0 or epoch + 1 == epochs:  # first: a failed write changes no file
+        checkpoint.save(ckpt_dir, epoch + 1, states,
+                        {"rows": rows, "seeds": list(seeds), "config": record["config"]})
       runlog.write_csv(os.path.join(out_dir, "metrics.csv"), rows)
       panels = ("eval_return", "success_rate") if "success_rate" in metrics else ("eval_return",)
       if plotting.PDAM_PANEL[0] in metrics:
         panels += (plotting.PDAM_PANEL,)
       plotting.plot_curves(os.path.join(out_dir, "curve.png"), rows, title, panels)
-      if (epoch + 1) % checkpoint_every == 0 or epoch + 1 == epochs:
-        checkpoint.save(ckpt_dir, epoch + 1, states, {"rows": rows, "seeds": list(seeds)})
       if bar is not None:
         bar.set_postfix(runlog.progress_text(metrics))
         bar.update(1)
+  except OSError as e:  # metrics.csv / curve.png (checkpoint writes raise CheckpointError)
+    raise LazyRLError(f"could not write to {out_dir}: {e.strerror or e}") from None
   finally:
     if bar is not None:
       bar.close()

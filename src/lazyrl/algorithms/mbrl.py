@@ -36,6 +36,7 @@ from flax import struct
 from lazyrl.agents import sac
 from lazyrl.agents.networks import Networks
 from lazyrl.algorithms import diagnostics, mm
+from lazyrl.config import NONFINITE_QUANTITIES
 from lazyrl.data import replay
 from lazyrl.data.exploration import Exploration
 from lazyrl.envs import registry
@@ -70,6 +71,7 @@ class TrainingState:
   epoch: jax.Array
   model_metrics: Metrics     # metrics of the last model fit
   finite: jax.Array          # False once a NaN / inf was seen (see ``check_finite``)
+  faults: jax.Array          # int32: bit i set once NONFINITE_QUANTITIES[i] was NaN / inf
   mm_values: Any = None      # LAMPS-MM: mm.ValueRing of the last K value functions (else None)
 
 
@@ -84,6 +86,32 @@ def components(config):
   advantage = config.is_lamps and config.policy_exp_ratio <= 1.0
   update = sac.make_update(config, networks, advantage=advantage)
   return spec, env, networks, update, advantage
+
+
+# ---- numerical faults (check_finite) ----------------------------------------------------------
+
+def _flag(faults: jax.Array, quantity: str, ok: jax.Array) -> jax.Array:
+  """``faults`` with the bit of ``quantity`` (an entry of NONFINITE_QUANTITIES) set unless ``ok``."""
+  bit = 1 << NONFINITE_QUANTITIES.index(quantity)
+  return faults | jnp.where(ok, 0, bit).astype(jnp.int32)
+
+
+def fault_names(mask: int) -> list[str]:
+  """The quantities whose bits are set in a ``nonfinite`` metric value."""
+  return [q for i, q in enumerate(NONFINITE_QUANTITIES) if int(mask) & (1 << i)]
+
+
+def _inject(config, epoch: jax.Array, quantity: str, tree):
+  """Testing aid: NaN in every float leaf of ``tree`` at ``config.inject_nonfinite_epoch``.
+
+  Only where ``quantity`` is ``config.inject_nonfinite_quantity``; with the default epoch -1 this
+  returns ``tree`` unchanged and adds nothing to the compiled program.
+  """
+  if config.inject_nonfinite_epoch < 0 or config.inject_nonfinite_quantity != quantity:
+    return tree
+  hit = epoch == config.inject_nonfinite_epoch
+  return jax.tree.map(lambda v: jnp.where(hit, jnp.nan, v) if jnp.issubdtype(v.dtype, jnp.inexact) else v,
+                      tree)
 
 
 # ---- the real environment -----------------------------------------------------------------------
@@ -193,7 +221,7 @@ def init(config, key: jax.Array, exploration: Exploration | None = None) -> Trai
       nu=nu, env_state=env_state, episode_step=jnp.int32(0), needs_reset=jnp.bool_(True),
       env_steps=jnp.int32(0),
       epoch=jnp.int32(0), model_metrics=model_metrics,
-      finite=jnp.bool_(True), mm_values=mm_values)
+      finite=jnp.bool_(True), faults=jnp.int32(0), mm_values=mm_values)
 
 
 # ---- pieces of one real step ----------------------------------------------------------------
@@ -226,6 +254,8 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
   if config.uses_mm_loss:  # LAMPS-MM: value-moment loss over the ring of past value functions
     extra = mm.make_value_moment_loss(config, networks, spec.termination, state.mm_values, state.replay)
   model, fit_metrics = training.fit(config, state.model, state.replay, k_fit, extra_loss=extra)
+  model = model.replace(params=_inject(config, state.epoch, "model_params", model.params))
+  fit_metrics = _inject(config, state.epoch, "model_loss", fit_metrics)
   n = config.rollout_batch_size
   if config.is_sysid:
     start = replay.sample(state.policy, k_start, n)["obs"]
@@ -234,15 +264,21 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
     if config.is_lamps and config.model_exp_ratio > 0:
       use_nu = jax.random.uniform(k_coin) < config.model_exp_ratio
       start = jnp.where(use_nu, _sample_nu(state, k_nu, n)["obs"], start)
+  start = _inject(config, state.epoch, "model_predictions", start)  # NaN inputs: NaN predictions
   sample = functools.partial(networks.sample, state.sac.actor_params)
   length = rollouts.rollout_length(config, state.epoch)
-  sac_buf = rollouts.branched_rollout(config, model, sample, spec.termination, start, length,
-                                      state.sac_buffer, k_roll)
-  finite = state.finite
+  out = rollouts.branched_rollout(config, model, sample, spec.termination, start, length,
+                                  state.sac_buffer, k_roll, with_finite=config.check_finite)
+  faults = state.faults
   if config.check_finite:
-    finite &= all_finite(fit_metrics) & all_finite(model.params)
+    sac_buf, predictions_ok = out
+    faults = _flag(faults, "model_loss", all_finite(fit_metrics))
+    faults = _flag(faults, "model_params", all_finite(model.params))
+    faults = _flag(faults, "model_predictions", predictions_ok)
+  else:
+    sac_buf = out
   return state.replace(key=key, model=model, sac_buffer=sac_buf, model_metrics=fit_metrics,
-                       finite=finite)
+                       finite=faults == 0, faults=faults)
 
 
 def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingState, Metrics]:
@@ -313,7 +349,8 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   ``eval_return`` (and ``success_rate`` where the env reports it), ``env_steps`` (as the paper's
   code logs it: x2 for MBPO-SysID), the last model fit's ``model_*``, the epoch's mean SAC
   ``critic_loss``, ``actor_loss``, ``alpha_loss``, ``entropy``, ``batch_reward``, the final
-  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` and ``nonfinite``; with
+  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` and ``nonfinite`` (0, or the bitmask of
+  the ``NONFINITE_QUANTITIES`` that held NaN / inf; :func:`fault_names`); with
   ``pdam_diagnostics`` the ``pdam_*`` terms (:mod:`lazyrl.algorithms.diagnostics`), for LAMPS-MM
   ``model_extra_loss`` (the weighted value-moment loss of the last fit).
   """
@@ -345,10 +382,18 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   evaluation = evaluate(config, state, k_eval, config.num_eval_episodes)
   count = jnp.maximum(acc["updates"], 1).astype(jnp.float32)
   metrics = {k: acc[k] / count for k in SAC_METRICS}
-  finite = state.finite
+  metrics = _inject(config, state.epoch, "sac_loss", metrics)
+  evaluation = dict(evaluation, eval_return=_inject(config, state.epoch, "eval_return", evaluation["eval_return"]))
+  state = state.replace(sac=state.sac.replace(
+      actor_params=_inject(config, state.epoch, "actor_params", state.sac.actor_params),
+      critic_params=_inject(config, state.epoch, "critic_params", state.sac.critic_params)))
+  faults = state.faults
   if config.check_finite:
-    finite &= (all_finite(metrics) & all_finite(state.sac.actor_params)
-               & all_finite(state.sac.critic_params) & jnp.isfinite(evaluation["eval_return"]))
+    faults = _flag(faults, "sac_loss", all_finite(metrics) & jnp.isfinite(acc["alpha"]))
+    faults = _flag(faults, "actor_params", all_finite(state.sac.actor_params))
+    faults = _flag(faults, "critic_params",
+                   all_finite((state.sac.critic_params, state.sac.target_critic_params)))
+    faults = _flag(faults, "eval_return", jnp.isfinite(evaluation["eval_return"]))
   metrics.update(state.model_metrics)
   metrics.update(extra_metrics)
   metrics.update(
@@ -359,10 +404,10 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
       rollout_length=rollouts.rollout_length(config, state.epoch).astype(jnp.float32),
       sac_buffer_size=state.sac_buffer.size.astype(jnp.float32),
       **work,  # the epoch's model work: fits, model epochs, minibatch steps
-      nonfinite=(~finite).astype(jnp.float32))
+      nonfinite=faults.astype(jnp.float32))
   if spec.reports_success:
     metrics["success_rate"] = evaluation["success_rate"]
-  return state.replace(key=key, epoch=state.epoch + 1, finite=finite), metrics
+  return state.replace(key=key, epoch=state.epoch + 1, finite=faults == 0, faults=faults), metrics
 
 
 def evaluate(config, state: TrainingState, key: jax.Array, episodes: int) -> Metrics:
