@@ -57,8 +57,11 @@ class MbrlLibReplayBuffer:
     self.num_stored = min(self.num_stored + rest, self.capacity)
 
   def replaced(self, capacity):
-    """``maybe_replace_sac_buffer``: a new buffer, ``add_batch(get_all())`` in storage order
-    (in batches of at most the new capacity, which mbrl-lib's ``add_batch`` assumes)."""
+    """``maybe_replace_sac_buffer``: unless the capacity is unchanged, a new buffer filled by
+    ``add_batch(get_all())`` in storage order (in batches of at most the new capacity, which
+    mbrl-lib's ``add_batch`` assumes)."""
+    if capacity == self.capacity:
+      return self
     new = MbrlLibReplayBuffer(capacity)
     rows = self.x[:self.num_stored]
     for i in range(0, len(rows), capacity):
@@ -142,20 +145,23 @@ MASKS = hnp.arrays(np.bool_, (ROWS,)).filter(lambda m: m.any())
 
 
 def _reference(x, mask):
+  """mean, σ (σ < 1e-12 -> 1) and the raw σ, in float64."""
   rows = x[mask].astype(np.float64)
   mean = rows.mean(0)
-  std = rows.std(0, ddof=1) if len(rows) > 1 else np.zeros(DIM)
-  return mean, np.where(std < 1e-12, 1.0, std)
+  raw = rows.std(0, ddof=1) if len(rows) > 1 else np.zeros(DIM)
+  return mean, np.where(raw < 1e-12, 1.0, raw), raw
 
 
 @SETTINGS
 @given(x=FLOATS, mask=MASKS)
 def test_normalizer_matches_numpy_float64(x, mask):
   norm = _fit(jnp.asarray(x), jnp.asarray(mask))
-  mean, std = _reference(x, mask)
+  mean, std, raw = _reference(x, mask)
   scale = np.abs(x[mask]).max() + 1.0
   np.testing.assert_allclose(np.asarray(norm.mean), mean, rtol=0, atol=1e-5 * scale)
-  spread = std > 1e-2 * scale  # float32 cannot resolve a smaller spread of values this large
+  # float32 cannot resolve a smaller spread of values this large (a constant column of a value
+  # float32 cannot represent gets σ ~ 1e-7, not 0; exact constants: the test below)
+  spread = raw > 1e-2 * scale
   np.testing.assert_allclose(np.asarray(norm.std)[spread], std[spread], rtol=1e-3)
   z = np.asarray(_apply(norm, jnp.asarray(x)))
   np.testing.assert_allclose(z[:, spread], ((x - mean) / std)[:, spread], rtol=1e-3, atol=1e-3)

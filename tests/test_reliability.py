@@ -271,7 +271,9 @@ def test_injected_nan_prediction_stops_the_run_and_keeps_the_last_good_checkpoin
   assert code == 3, err
   assert not any("Traceback" in line for line in err)
   line = err[-1]
-  assert "seed 4 (also seeds 5, 6) at epoch 1: model_predictions" in line, line
+  # the NaN predictions spread (SAC buffer -> networks -> real actions -> model data) within the
+  # epoch; the quantity found first is named first
+  assert "seed 4 (also seeds 5, 6) at epoch 1: model_predictions (then also model_loss, model_params" in line, line
   assert "last good checkpoint is kept" in line
   assert {r["epoch"] for r in csv_cells(os.path.join(out, "metrics.csv"))} == {"0"}
   ckpts = os.path.join(out, "checkpoints")
@@ -311,3 +313,9 @@ def test_fault_message_names_seed_epoch_and_quantities():
     runner.check_finite(bad, [7, 8, 9], 2)
   assert str(e.value) == ("non-finite values (NaN/inf) in seed 8 at epoch 2: critic_params "
                           "(non-finite metrics: eval_return)")
+  cascade = {"nonfinite": np.array([(bit["model_predictions"] << 8) | bit["model_predictions"] | bit["sac_loss"]
+                                     | bit["eval_return"]]), "eval_return": np.array([np.nan])}
+  with pytest.raises(runner.NumericalFault) as e:
+    runner.check_finite(cascade, [3], 0)
+  assert str(e.value).endswith("seed 3 at epoch 0: model_predictions (then also sac_loss, eval_return) "
+                               "(non-finite metrics: eval_return)")

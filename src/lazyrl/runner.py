@@ -100,7 +100,8 @@ def check_finite(metrics: dict[str, np.ndarray], seeds: Sequence[int], epoch: in
   """Raises :class:`NumericalFault` naming the first seed, the epoch and the quantities at fault.
 
   ``nonfinite`` is the bitmask of ``NONFINITE_QUANTITIES`` set inside the compiled epoch
-  (:func:`lazyrl.algorithms.mbrl.fault_names`); any other non-finite metric is named too.
+  (:func:`lazyrl.algorithms.mbrl.fault_names`): the quantities found first are named first, then
+  those that followed within the epoch and any other non-finite metric.
   """
   mask = np.nan_to_num(np.asarray(metrics["nonfinite"], np.float64), nan=1.0).astype(np.int64)
   bad = mask > 0
@@ -109,9 +110,12 @@ def check_finite(metrics: dict[str, np.ndarray], seeds: Sequence[int], epoch: in
   if not bad.any():
     return
   i = int(np.argmax(bad))
-  names = fault_names(mask[i])
+  names, first = fault_names(mask[i]), fault_names(mask[i], first=True) or fault_names(mask[i])
+  later = [q for q in names if q not in first]
   others = [k for k, v in sorted(metrics.items()) if not np.isfinite(np.asarray(v)[i])]
-  what = ", ".join(names) if names else "metrics " + ", ".join(others)
+  what = ", ".join(first) if names else "metrics " + ", ".join(others)
+  if later:
+    what += f" (then also {', '.join(later)})"
   if names and others:
     what += f" (non-finite metrics: {', '.join(others)})"
   also = [int(seeds[j]) for j in np.flatnonzero(bad) if j != i]

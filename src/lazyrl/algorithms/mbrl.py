@@ -71,7 +71,7 @@ class TrainingState:
   epoch: jax.Array
   model_metrics: Metrics     # metrics of the last model fit
   finite: jax.Array          # False once a NaN / inf was seen (see ``check_finite``)
-  faults: jax.Array          # int32: bit i set once NONFINITE_QUANTITIES[i] was NaN / inf
+  faults: jax.Array          # int32: bit i once NONFINITE_QUANTITIES[i] was NaN / inf; bit 8+i: first seen
   mm_values: Any = None      # LAMPS-MM: mm.ValueRing of the last K value functions (else None)
 
 
@@ -90,15 +90,22 @@ def components(config):
 
 # ---- numerical faults (check_finite) ----------------------------------------------------------
 
-def _flag(faults: jax.Array, quantity: str, ok: jax.Array) -> jax.Array:
-  """``faults`` with the bit of ``quantity`` (an entry of NONFINITE_QUANTITIES) set unless ``ok``."""
-  bit = 1 << NONFINITE_QUANTITIES.index(quantity)
-  return faults | jnp.where(ok, 0, bit).astype(jnp.int32)
+def _bit(quantity: str, ok: jax.Array) -> jax.Array:
+  """The bit of ``quantity`` (an entry of NONFINITE_QUANTITIES) unless ``ok``, else 0."""
+  return jnp.where(ok, 0, 1 << NONFINITE_QUANTITIES.index(quantity)).astype(jnp.int32)
 
 
-def fault_names(mask: int) -> list[str]:
-  """The quantities whose bits are set in a ``nonfinite`` metric value."""
-  return [q for i, q in enumerate(NONFINITE_QUANTITIES) if int(mask) & (1 << i)]
+def _record(faults: jax.Array, bits: jax.Array) -> jax.Array:
+  """``faults`` with ``bits`` added (low byte: every quantity seen so far); the bits of the first
+  check that found any are also kept, shifted by 8, so a cascade's origin stays known."""
+  first = jnp.where((faults & 0xFF) == 0, bits, 0)
+  return faults | bits | (first << 8)
+
+
+def fault_names(mask: int, first: bool = False) -> list[str]:
+  """The quantities set in a ``nonfinite`` metric value (``first``: those found first)."""
+  bits = int(mask) >> 8 if first else int(mask)
+  return [q for i, q in enumerate(NONFINITE_QUANTITIES) if bits & (1 << i)]
 
 
 def _inject(config, epoch: jax.Array, quantity: str, tree):
@@ -272,9 +279,9 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
   faults = state.faults
   if config.check_finite:
     sac_buf, predictions_ok = out
-    faults = _flag(faults, "model_loss", all_finite(fit_metrics))
-    faults = _flag(faults, "model_params", all_finite(model.params))
-    faults = _flag(faults, "model_predictions", predictions_ok)
+    faults = _record(faults, _bit("model_loss", all_finite(fit_metrics))
+                     | _bit("model_params", all_finite(model.params))
+                     | _bit("model_predictions", predictions_ok))
   else:
     sac_buf = out
   return state.replace(key=key, model=model, sac_buffer=sac_buf, model_metrics=fit_metrics,
@@ -350,7 +357,8 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   code logs it: x2 for MBPO-SysID), the last model fit's ``model_*``, the epoch's mean SAC
   ``critic_loss``, ``actor_loss``, ``alpha_loss``, ``entropy``, ``batch_reward``, the final
   ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` and ``nonfinite`` (0, or the bitmask of
-  the ``NONFINITE_QUANTITIES`` that held NaN / inf; :func:`fault_names`); with
+  the ``NONFINITE_QUANTITIES`` that held NaN / inf, and shifted by 8 those found first;
+  :func:`fault_names`); with
   ``pdam_diagnostics`` the ``pdam_*`` terms (:mod:`lazyrl.algorithms.diagnostics`), for LAMPS-MM
   ``model_extra_loss`` (the weighted value-moment loss of the last fit).
   """
@@ -389,11 +397,11 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
       critic_params=_inject(config, state.epoch, "critic_params", state.sac.critic_params)))
   faults = state.faults
   if config.check_finite:
-    faults = _flag(faults, "sac_loss", all_finite(metrics) & jnp.isfinite(acc["alpha"]))
-    faults = _flag(faults, "actor_params", all_finite(state.sac.actor_params))
-    faults = _flag(faults, "critic_params",
-                   all_finite((state.sac.critic_params, state.sac.target_critic_params)))
-    faults = _flag(faults, "eval_return", jnp.isfinite(evaluation["eval_return"]))
+    faults = _record(faults, _bit("sac_loss", all_finite(metrics) & jnp.isfinite(acc["alpha"]))
+                     | _bit("actor_params", all_finite(state.sac.actor_params))
+                     | _bit("critic_params", all_finite((state.sac.critic_params,
+                                                         state.sac.target_critic_params)))
+                     | _bit("eval_return", jnp.isfinite(evaluation["eval_return"])))
   metrics.update(state.model_metrics)
   metrics.update(extra_metrics)
   metrics.update(
