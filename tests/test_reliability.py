@@ -187,11 +187,13 @@ def _copy(reference, tmp_path):
 
 
 def test_resume_refuses_checkpoints_of_another_config(reference, tmp_path, capsys):
+  """The checkpoints of a run with another sac_lr in this run's directory (their meta says so)."""
   out = _copy(reference, tmp_path)
-  record = json.load(open(os.path.join(out, "config.json")))
-  record["config"]["sac_lr"] = 1e-3  # the checkpoints stay those of sac_lr = 3e-4
-  with open(os.path.join(out, "config.json"), "w") as f:
-    json.dump(record, f)
+  meta_file = os.path.join(out, "checkpoints", str(EPOCHS), "meta", "metadata")
+  meta = json.load(open(meta_file))
+  meta["config"]["sac_lr"] = 1e-3
+  with open(meta_file, "w") as f:
+    json.dump(meta, f)
   before = snapshot(out)
   code, err = cli(["--resume", out, "--epochs", "4", "--no-progress"], capsys)
   assert code == 2 and "belongs to another run: its config differs (sac_lr)" in err[-1], err
