@@ -7,6 +7,8 @@
 For each seed count: build the states (vmapped init), compile the vmapped epoch separately
 (``lower().compile()``, timed apart), run ``--warmup`` epochs, then time ``--epochs`` epochs and
 report the median. Writes one JSON per (env, algo, seeds, device) under ``benchmarks/results/``.
+``--devices N`` spreads each seed count over N local devices (:mod:`lazyrl.sharding`; every seed
+count must be a multiple of N); the JSON records ``devices``.
 Early epochs are timed (rollout length 1 for most envs, a small model dataset); later epochs cost
 more as the model-training data and the rollout length grow.
 """
@@ -45,12 +47,13 @@ def device_name() -> str:
   return "cpu" if d.platform == "cpu" else d.device_kind
 
 
-def peak_memory() -> int | None:
+def peak_memory(devices: int = 1) -> int | None:
+  """Host RSS on CPU; else the largest peak over the devices used (bytes)."""
   d = jax.devices()[0]
   if d.platform == "cpu":
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # host RSS, bytes
-  stats = d.memory_stats() or {}
-  return stats.get("peak_bytes_in_use")
+  peaks = [(x.memory_stats() or {}).get("peak_bytes_in_use") for x in jax.local_devices()[:devices]]
+  return max((p for p in peaks if p is not None), default=None)
 
 
 def exploration_for(config, source: str):
@@ -76,15 +79,18 @@ def exploration_for(config, source: str):
   return from_arrays(arrays, {"env": config.env, "source": "random"}), "random"
 
 
-def bench(config, seeds: int, exploration, epochs: int, warmup: int, with_floor: bool = True) -> dict:
-  from lazyrl import runner
-  keys = runner.seed_keys(range(seeds))
+def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: int = 1,
+          with_floor: bool = True) -> dict:
+  from lazyrl import runner, sharding
+  mesh = sharding.seed_mesh(devices, seeds)
+  keys = sharding.shard_seeds(runner.seed_keys(range(seeds)), mesh)
   t0 = time.perf_counter()
-  states = runner.init_seeds(config, keys, exploration)
+  states = sharding.shard_seeds(runner.init_seeds(config, keys, exploration), mesh)
   jax.block_until_ready(states)
   init_s = time.perf_counter() - t0
   t0 = time.perf_counter()
-  compiled = runner.epoch_seeds.lower(config, states).compile()
+  epoch = runner.epoch_seeds if mesh is None else sharding.epoch_on_mesh
+  compiled = (epoch.lower(config, states) if mesh is None else epoch.lower(config, mesh, states)).compile()
   compile_s = time.perf_counter() - t0
   times = []
   returns = []
@@ -100,7 +106,7 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, with_floor:
     returns.append(float(np.mean(metrics["eval_return"])))
     print(f"[bench] seeds={seeds} epoch {i}: {dt:.3f}s", file=sys.stderr, flush=True)
   out = {"seeds": seeds, "epoch_s": float(np.median(times)), "epoch_times_s": times,
-         "compile_s": compile_s, "init_s": init_s, "peak_memory_bytes": peak_memory(),
+         "compile_s": compile_s, "init_s": init_s, "peak_memory_bytes": peak_memory(devices), "devices": devices,
          "eval_returns": returns, "epoch_counts": counts, "floor_s": None, "epoch_over_floor": None}
   if with_floor:  # the unit operations, timed on the same device right after (benchmarks/floor.py)
     units = floor.measure_units(config, states, reps=5)
@@ -115,6 +121,7 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, with_floor:
 
 def main(argv=None) -> int:
   from lazyrl import config as cfg
+  from lazyrl import sharding
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import env_names
   from lazyrl.errors import LazyRLError
@@ -125,6 +132,7 @@ def main(argv=None) -> int:
   p.add_argument("--seeds", type=int, nargs="+", default=[1, 5])
   p.add_argument("--epochs", type=int, default=3, help="timed epochs per seed count (median reported)")
   p.add_argument("--warmup", type=int, default=1, help="untimed epochs after compilation")
+  p.add_argument("--devices", type=int, default=1, help="local devices to spread the seeds over (default 1)")
   p.add_argument("--exploration", default="default", help="'default' (shipped, else random), 'random' or a path")
   p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
   p.add_argument("--out", default=os.path.join(HERE, "results"))
@@ -138,22 +146,25 @@ def main(argv=None) -> int:
     overrides = dict(cfg.parse_override(s) for s in args.set)
     config = cfg.make_config(args.env, args.algo, **overrides)
     exploration, source = exploration_for(config, args.exploration)
+    for seeds in args.seeds:
+      sharding.device_count(args.devices, seeds)
   except LazyRLError as e:
     print(f"iteration_time.py: error: {e}", file=sys.stderr)
     return 2
   dev = device_name()
   os.makedirs(args.out, exist_ok=True)
   for seeds in args.seeds:
-    r = bench(config, seeds, exploration, args.epochs, args.warmup, not args.no_floor)
+    r = bench(config, seeds, exploration, args.epochs, args.warmup, args.devices, not args.no_floor)
     r.update(device=dev, env=args.env, algo=args.algo, jax_version=jax.__version__,
              commit=commit(), date=datetime.date.today().isoformat(), overrides=args.set,
              exploration=source, host=platform.node(), cpu_count=os.cpu_count(),
              epoch_length=config.epoch_length, sac_updates_per_epoch=config.epoch_length * config.num_sac_updates_per_step)
     slug = "cpu" if dev == "cpu" else dev.split()[1].lower() if len(dev.split()) > 1 else dev.lower()
+    slug += f"x{args.devices}" if args.devices > 1 else ""
     name = f"iteration_{args.env}_{args.algo}_{seeds}seeds_{slug}{('_' + args.tag) if args.tag else ''}.json"
     with open(os.path.join(args.out, name), "w") as f:
       json.dump(r, f, indent=2)
-    print(json.dumps({k: r[k] for k in ("device", "env", "algo", "seeds", "epoch_s", "floor_s",
+    print(json.dumps({k: r[k] for k in ("device", "devices", "env", "algo", "seeds", "epoch_s", "floor_s",
                                         "epoch_over_floor", "compile_s", "peak_memory_bytes")}))
   return 0
 

@@ -43,6 +43,8 @@ def build_parser():
   p.add_argument("--algo", choices=ALGOS, default="lamps", help="algorithm (default: lamps)")
   p.add_argument("--seeds", type=_int_at_least("--seeds", 1), default=5, help="number of seeds (default 5)")
   p.add_argument("--seed", type=_int_at_least("--seed", 0), default=0, help="first seed; seeds are SEED..SEED+N-1")
+  p.add_argument("--devices", type=_int_at_least("--devices", 1),
+                 help="devices to spread the seeds over (default: all local ones); must divide the seeds")
   p.add_argument("--epochs", type=_int_at_least("--epochs", 1), help="epochs to train (default: the paper's run length)")
   p.add_argument("--exploration", help="exploration dataset file, or ENV[:SAMPLES] for a shipped default")
   p.add_argument("--out", help="run directory (default runs/ENV-ALGO-TIME)")
@@ -61,6 +63,7 @@ def main(argv=None) -> int:
   args = parser.parse_args(argv)
   from lazyrl import config as cfg
   from lazyrl import runner
+  from lazyrl import sharding
   from lazyrl.data.exploration import load_exploration
   from lazyrl.errors import LazyRLError
 
@@ -83,15 +86,16 @@ def main(argv=None) -> int:
       out = args.out or runner.default_out_dir(config)
       if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise LazyRLError(f"--out {args.out!r} exists and is not a directory")
+    devices = sharding.device_count(args.devices, len(seeds))
     exploration = None
     if config.uses_exploration:
       exploration = load_exploration(args.exploration or config.env, env=config.env)
     epochs = args.epochs or config.num_epochs
     print(f"lazyrl: {config.algo} on {config.env} ({config.backend}), seeds {seeds[0]}..{seeds[-1]}, "
-          f"{epochs} epochs -> {out}", file=sys.stderr)
+          f"{epochs} epochs on {devices} device{'s' if devices > 1 else ''} -> {out}", file=sys.stderr)
     runner.train(config, seeds, exploration, out, epochs=epochs, resume=bool(args.resume),
                  overwrite=args.overwrite, progress=not args.no_progress,
-                 checkpoint_every=args.checkpoint_every)
+                 checkpoint_every=args.checkpoint_every, devices=devices)
   except LazyRLError as e:
     print(f"train.py: error: {e}", file=sys.stderr)
     return 2

@@ -23,6 +23,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 from lazyrl.errors import CheckpointError
@@ -133,11 +134,26 @@ def _differences(a: Any, b: Any) -> str:
   return f"{a!r} vs {b!r}"
 
 
+def _target_sharding(x: Any) -> jax.sharding.Sharding:
+  """Where a restored leaf goes: the sharding of its ``like`` leaf, else the default device."""
+  s = getattr(x, "sharding", None)
+  return s if isinstance(s, jax.sharding.Sharding) else jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+
+
+def _uncommitted(x: jax.Array) -> jax.Array:
+  """``x`` on the default device, uncommitted like a fresh jit output (one compiled epoch for both)."""
+  if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+    return jax.random.wrap_key_data(jnp.asarray(np.asarray(jax.random.key_data(x))), impl=jax.random.key_impl(x))
+  return jnp.asarray(np.asarray(x))
+
+
 def restore(directory: str, like: Any, epoch: int | None = None,
             expect: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
   """Restores the state (with the structure, shapes and dtypes of ``like``) and its meta.
 
   ``like`` may be concrete arrays or ``jax.ShapeDtypeStruct``s (``jax.eval_shape`` of the init).
+  Each array is restored with its ``like`` leaf's sharding, or (a leaf without one) onto the
+  default device, uncommitted; so a checkpoint written on N devices restores on any device count.
   Raises :class:`CheckpointError` when there is no checkpoint, it comes from another lazyrl
   version or format, a meta entry differs from ``expect`` (e.g. ``{"config": ..., "seeds": ...}``;
   entries the checkpoint lacks are not checked), or its arrays do not match ``like``.
@@ -152,7 +168,9 @@ def restore(directory: str, like: Any, epoch: int | None = None,
       raise CheckpointError(f"checkpoint {meta.get('epoch')} in {directory} belongs to another run: its "
                             f"{name} differs ({_differences(meta[name], want)})")
   epoch = int(meta["epoch"])
-  leaves, treedef = jax.tree.flatten(jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), like))
+  placed = jax.tree.map(lambda x: isinstance(getattr(x, "sharding", None), jax.sharding.Sharding), like)
+  leaves, treedef = jax.tree.flatten(jax.tree.map(
+      lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=_target_sharding(x)), like))
   abstract = _stored_leaves(leaves)
   mngr = _manager(directory)
   try:
@@ -165,4 +183,6 @@ def restore(directory: str, like: Any, epoch: int | None = None,
   finally:
     mngr.close()
   full = [stored[str(i)] if str(i) in stored else jnp.zeros(x.shape, x.dtype) for i, x in enumerate(leaves)]
+  full = [jax.device_put(a, x.sharding) if p else _uncommitted(a)
+          for a, x, p in zip(full, leaves, jax.tree.leaves(placed))]
   return jax.tree.unflatten(treedef, full), meta

@@ -20,6 +20,7 @@ import numpy as np
 from lazyrl import checkpoint
 from lazyrl import logging as runlog
 from lazyrl import plotting
+from lazyrl import sharding
 from lazyrl.algorithms.mbrl import fault_names, init, lamps_step
 from lazyrl.config import Config, config_from_dict
 from lazyrl.data.exploration import Exploration
@@ -46,8 +47,13 @@ def make_init(config: Config):
   return functools.partial(init_seeds, config)
 
 
-def make_epoch(config: Config):
-  """``epoch(states) -> (states, metrics)``: one compiled epoch of every seed (state donated)."""
+def make_epoch(config: Config, mesh=None):
+  """``epoch(states) -> (states, metrics)``: one compiled epoch of every seed (state donated).
+
+  With a ``mesh`` (:func:`lazyrl.sharding.seed_mesh`) every device runs the epoch of its seeds.
+  """
+  if mesh is not None:
+    return functools.partial(sharding.epoch_on_mesh, config, mesh)
   return functools.partial(epoch_seeds, config)
 
 
@@ -125,24 +131,26 @@ def check_finite(metrics: dict[str, np.ndarray], seeds: Sequence[int], epoch: in
 
 def train(config: Config, seeds: Sequence[int], exploration: Exploration | None, out_dir: str,
           epochs: int | None = None, resume: bool = False, overwrite: bool = False,
-          progress: bool = True, checkpoint_every: int = 1) -> list[dict]:
+          progress: bool = True, checkpoint_every: int = 1, devices: int | None = None) -> list[dict]:
   """Trains ``config`` for every seed in one program; returns the metrics rows.
 
   With ``resume=True`` the run in ``out_dir`` continues from its latest complete checkpoint and
-  gives the same metrics as an uninterrupted run.
+  gives the same metrics as an uninterrupted run. ``devices`` (default: all local devices, which
+  must divide the number of seeds) spreads the seeds over a 1-D mesh (:mod:`lazyrl.sharding`).
   """
   epochs = config.num_epochs if epochs is None else epochs
   record = _run_record(config, seeds, exploration)
   ckpt_dir = os.path.join(out_dir, "checkpoints")
   init_states = make_init(config)
-  keys = seed_keys(seeds)
+  mesh = sharding.seed_mesh(devices, len(seeds))
+  keys = sharding.shard_seeds(seed_keys(seeds), mesh)
   rows: list[dict] = []
   start = 0
   if resume:
     old = read_run(out_dir)
     if old["config"] != record["config"] or old["seeds"] != record["seeds"]:
       raise CheckpointError(f"{out_dir!r} holds a run of another config or other seeds")
-    like = jax.eval_shape(init_states, keys, exploration)
+    like = sharding.abstract_on(jax.eval_shape(init_states, keys, exploration), mesh)
     if checkpoint.latest_epoch(ckpt_dir) is None:
       states = init_states(keys, exploration)
     else:
@@ -153,7 +161,8 @@ def train(config: Config, seeds: Sequence[int], exploration: Exploration | None,
   else:
     prepare_dir(out_dir, record, overwrite)
     states = init_states(keys, exploration)
-  epoch_fn = make_epoch(config)
+  states = sharding.shard_seeds(states, mesh)
+  epoch_fn = make_epoch(config, mesh)
   title = f"{config.algo} on {config.env}"
   bar = None
   if progress:
