@@ -21,7 +21,7 @@ from lazyrl import checkpoint
 from lazyrl import logging as runlog
 from lazyrl import plotting
 from lazyrl import sharding
-from lazyrl.algorithms.mbrl import fault_names, init, lamps_step
+from lazyrl.algorithms.mbrl import fault_names, init, lamps_step, lamps_step_seeds
 from lazyrl.config import Config, config_from_dict
 from lazyrl.data.exploration import Exploration
 from lazyrl.errors import CheckpointError, LazyRLError
@@ -39,7 +39,7 @@ def seed_keys(seeds: Sequence[int]) -> jax.Array:
 
 # Module-level jitted functions: one compilation per (config, number of seeds) per process.
 init_seeds = jax.jit(jax.vmap(init, in_axes=(None, 0, None)), static_argnums=0)
-epoch_seeds = jax.jit(jax.vmap(lamps_step, in_axes=(None, 0)), static_argnums=0, donate_argnums=1)
+epoch_seeds = jax.jit(lamps_step_seeds, static_argnums=0, donate_argnums=1)  # vmap, one shared clock
 
 
 def make_init(config: Config):

@@ -334,7 +334,10 @@ def _begin_epoch(config, state: TrainingState) -> TrainingState:
   length = rollouts.rollout_length(config, state.epoch)
   cap = (length * config.rollout_batch_size * config.trains_per_epoch
          * config.num_epochs_to_retain_sac_buffer).astype(jnp.int32)
-  sac_buf = maybe(cap != state.sac_buffer.capacity, lambda b: replay.resize(b, cap), state.sac_buffer)
+  lo_len, hi_len = config.rollout_schedule[2:]
+  # resize() is scalar-only unless the capacity can shrink (a decreasing schedule): no maybe(), whose
+  # batched predicate would make vmap select over (copy) the whole buffer.
+  sac_buf = replay.resize(state.sac_buffer, cap, can_shrink=hi_len < lo_len)
   return state.replace(sac_buffer=sac_buf, needs_reset=jnp.bool_(True))
 
 
@@ -367,17 +370,23 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   state = _begin_epoch(config, state)
   acc0 = {k: jnp.float32(0) for k in SAC_METRICS} | {"alpha": state.sac.alpha, "updates": jnp.int32(0)}
 
-  def step(carry, _):
+  def step(carry, i):
     state, acc, work = carry
     state = _real_step(config, state)
-    due = (state.env_steps + 1) % config.train_interval == 0
+    if config.epoch_length % config.train_interval == 0:
+      # Every epoch starts at a multiple of the interval, so the fit is due at the same step of
+      # every epoch for every seed: an unbatched predicate, so vmap runs the fit as a plain loop
+      # instead of selecting between the fitted and the old state (a copy of every buffer).
+      due = (i + 1) % config.train_interval == 0
+    else:
+      due = (state.env_steps + 1) % config.train_interval == 0
     state = maybe(due, functools.partial(_fit_and_rollout, config), state)
     work = _count_model_work(config, work, due, state)
     state, acc = _sac_updates(config, state, acc)
     return (state.replace(env_steps=state.env_steps + 1), acc, work), None
 
   work0 = {"model_fits": jnp.float32(0), "model_epochs": jnp.float32(0), "model_minibatches": jnp.float32(0)}
-  (state, acc, work), _ = jax.lax.scan(step, (state, acc0, work0), None, length=config.epoch_length)
+  (state, acc, work), _ = jax.lax.scan(step, (state, acc0, work0), jnp.arange(config.epoch_length))
   extra_metrics = {}
   if config.pdam_diagnostics:  # key folded off the state's key: the training stream is unchanged
     extra_metrics = diagnostics.pdam_metrics(
@@ -416,6 +425,21 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   if spec.reports_success:
     metrics["success_rate"] = evaluation["success_rate"]
   return state.replace(key=key, epoch=state.epoch + 1, finite=faults == 0, faults=faults), metrics
+
+
+def lamps_step_seeds(config, states: TrainingState) -> tuple[TrainingState, Metrics]:
+  """``jax.vmap(lamps_step, in_axes=(None, 0))`` for seeds that share one clock (the runner's case).
+
+  Every seed of a run is at the same epoch, so the epoch counter is taken from seed 0 and passed
+  unbatched: the rollout length and the SAC-buffer capacity become unbatched too, and the
+  branched-rollout loop runs as a plain loop. (With a batched trip count, ``vmap`` turns a loop
+  into a ``while`` that selects between the new and the old carry on every trip, i.e. copies the
+  whole SAC buffer.) Same numbers as the plain vmap; the states' layout is unchanged.
+  """
+  def one(state, epoch):
+    return lamps_step(config, state.replace(epoch=epoch))
+
+  return jax.vmap(one, in_axes=(0, None))(states, states.epoch[0])
 
 
 def evaluate(config, state: TrainingState, key: jax.Array, episodes: int) -> Metrics:

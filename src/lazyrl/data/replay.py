@@ -81,7 +81,7 @@ def sample(ring: Ring, key: jax.Array, n: int) -> Transition:
   return gather(ring, sample_indices(ring, key, n))
 
 
-def resize(ring: Ring, capacity: jax.Array, chunk: int = 4096) -> Ring:
+def resize(ring: Ring, capacity: jax.Array, chunk: int = 4096, can_shrink: bool = True) -> Ring:
   """Changes the logical capacity as mbrl-lib's ``maybe_replace_sac_buffer`` does (spec §1.5).
 
   mbrl-lib makes a new buffer of the new capacity and ``add_batch``es the old buffer's rows in
@@ -89,7 +89,9 @@ def resize(ring: Ring, capacity: jax.Array, chunk: int = 4096) -> Ring:
   the pointer at ``size`` (no copy, so no second buffer in memory); shrinking keeps the last
   ``capacity`` physical rows, row ``i`` landing at ``i % capacity``. The shrink is done in place,
   ``chunk`` rows at a time in ascending order (row ``j`` reads a row ``i >= j``, so nothing is
-  read after it is overwritten).
+  read after it is overwritten). An unchanged capacity leaves the ring as it is. With
+  ``can_shrink=False`` (the caller knows the capacity never decreases) the shrink loop is not
+  compiled at all: under ``vmap`` a loop whose trip count is batched copies its whole carry.
   """
   capacity = jnp.asarray(capacity, jnp.int32)
   n = ring.size
@@ -106,8 +108,10 @@ def resize(ring: Ring, capacity: jax.Array, chunk: int = 4096) -> Ring:
     trips = jnp.where(n > capacity, (capacity + chunk - 1) // chunk, 0)  # no trip when growing
     return jax.lax.fori_loop(0, trips, body, data)
 
-  data = move(ring.data)
-  return ring.replace(data=data, ptr=n % capacity, size=jnp.minimum(n, capacity), capacity=capacity)
+  data = move(ring.data) if can_shrink else ring.data
+  same = capacity == ring.capacity
+  return ring.replace(data=data, ptr=jnp.where(same, ring.ptr, n % capacity),
+                      size=jnp.minimum(n, capacity), capacity=capacity)
 
 
 def valid_mask(ring: Ring) -> jax.Array:
