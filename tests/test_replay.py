@@ -47,7 +47,10 @@ class MbrlLibBuffer:
     self.num_stored = min(self.num_stored + 1, self.capacity)
 
   def replaced(self, capacity):
-    """``maybe_replace_sac_buffer``: a new buffer filled with ``get_all()`` in storage order."""
+    """``maybe_replace_sac_buffer``: unchanged capacity keeps the buffer; otherwise a new buffer
+    filled with ``get_all()`` in storage order."""
+    if capacity == self.capacity:
+      return self
     new = MbrlLibBuffer(capacity)
     for v in self.x[:self.num_stored]:
       new.add(v)
