@@ -1,10 +1,7 @@
 """Ring buffers: FIFO order, masked batch adds, wrap-around, resizing (spec §1.5)."""
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from lazyrl.data import replay
 
@@ -34,51 +31,16 @@ def test_masked_batch_add():
   assert np.all(np.asarray(r.data["x"][6:]) == 0)  # storage beyond the capacity is never written
 
 
-class MbrlLibBuffer:
-  """numpy model of mbrl-lib's ``ReplayBuffer`` (add, add_batch with wrap-around, get_all)."""
-
-  def __init__(self, capacity):
-    self.x = np.zeros(capacity)
-    self.capacity, self.cur_idx, self.num_stored = capacity, 0, 0
-
-  def add(self, v):
-    self.x[self.cur_idx] = v
-    self.cur_idx = (self.cur_idx + 1) % self.capacity
-    self.num_stored = min(self.num_stored + 1, self.capacity)
-
-  def replaced(self, capacity):
-    """``maybe_replace_sac_buffer``: unchanged capacity keeps the buffer; otherwise a new buffer
-    filled with ``get_all()`` in storage order."""
-    if capacity == self.capacity:
-      return self
-    new = MbrlLibBuffer(capacity)
-    for v in self.x[:self.num_stored]:
-      new.add(v)
-    return new
-
-  def contents(self):
-    return self.x[:self.num_stored].tolist()
-
-
-def physical(r):
-  return np.asarray(r.data["x"][:int(r.size)]).tolist()
-
-
-@pytest.mark.parametrize("caps", [(4, 7, 3), (5, 5, 9), (6, 2, 11), (3, 12, 1)])
-def test_resize_matches_mbrl_lib_replacement(caps):
-  first, second, third = caps
-  r, ref = replay.init(12, SPEC, capacity=first), MbrlLibBuffer(first)
-  rng = np.random.default_rng(sum(caps))
-  resize = jax.jit(functools.partial(replay.resize, chunk=2))  # chunk < capacity: several chunks
-  for cap in (second, third):
-    for _ in range(int(rng.integers(1, 15))):
-      v = float(rng.integers(1, 1000))
-      r, _ = replay.add(r, {"x": v}), ref.add(v)
-    r, ref = resize(r, jnp.int32(cap)), ref.replaced(cap)
-    assert physical(r) == ref.contents() and int(r.ptr) == ref.cur_idx and int(r.capacity) == cap
-  for _ in range(5):  # writing after the resize continues where mbrl-lib does
-    r, _ = replay.add(r, {"x": -1.0}), ref.add(-1.0)
-  assert physical(r) == ref.contents()
+def test_resize_growing_leaves_rows_in_place():
+  """mbrl-lib's replacement when growing: rows stay where they are, the pointer moves to the row
+  count (every case, shrinking included, against a model of mbrl-lib's buffer: test_properties)."""
+  r = replay.init(10, SPEC, capacity=4)
+  for i in range(6):
+    r = replay.add(r, {"x": i})
+  grown = replay.resize(r, jnp.int32(7), can_shrink=False)
+  assert np.asarray(grown.data["x"][:4]).tolist() == [4, 5, 2, 3] and int(grown.ptr) == 4
+  assert int(grown.size) == 4 and int(grown.capacity) == 7
+  assert int(replay.resize(grown, jnp.int32(7)).ptr) == 4  # unchanged capacity: unchanged ring
 
 
 def test_sampling_only_from_written_rows():
