@@ -58,6 +58,19 @@ def build_parser():
   return p
 
 
+def _expert_size_from_dataset(cfg, config, overrides, exploration):
+  """A dataset larger than the preset's ν is used whole: ``expert_size`` follows it (spec §1.5 step
+  4: ν is the exploration data; e.g. ``--exploration pointmaze:50000``, the 50000-sample maze run of
+  paper Fig. 4). A smaller one keeps the preset (and ``lazyrl.init`` says it is too small)."""
+  extra = config.exploration_to_model_buffer if config.exploration_includes_initial else 0
+  n = int(exploration.observations.shape[0]) - extra
+  if n <= config.expert_size:
+    return config
+  print(f"lazyrl: expert_size={n} from the exploration dataset ({n + extra} transitions; preset "
+        f"{config.expert_size}); --set expert_size=N to use only its first rows", file=sys.stderr)
+  return cfg.make_config(config.env, config.algo, **(overrides | {"expert_size": n}))
+
+
 def main(argv=None) -> int:
   parser = build_parser()
   args = parser.parse_args(argv)
@@ -90,6 +103,8 @@ def main(argv=None) -> int:
     exploration = None
     if config.uses_exploration:
       exploration = load_exploration(args.exploration or config.env, env=config.env)
+      if not args.resume and "expert_size" not in overrides:
+        config = _expert_size_from_dataset(cfg, config, overrides, exploration)
     epochs = args.epochs or config.num_epochs
     print(f"lazyrl: {config.algo} on {config.env} ({config.backend}), seeds {seeds[0]}..{seeds[-1]}, "
           f"{epochs} epochs on {devices} device{'s' if devices > 1 else ''} -> {out}", file=sys.stderr)

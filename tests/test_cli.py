@@ -112,3 +112,16 @@ def test_resume_of_a_damaged_run_file(tmp_path, capsys):
   code, err = run(["--resume", str(tmp_path)], capsys)
   assert code == 2 and len(err) == 1 and "config.json is damaged" in err[0]
   assert (tmp_path / "config.json").read_text() == '{"config": {"env": "ant"'
+
+
+def test_a_larger_exploration_dataset_is_used_whole(capsys):
+  """``--exploration pointmaze:50000`` with the preset's expert_size 10000 trains on all 50000 rows."""
+  from lazyrl import config as cfg
+  from lazyrl.data.exploration import from_arrays
+  config = cfg.make_config("pointmaze", "mbpo-sysid", num_sac_updates_per_step=3)
+  big = from_arrays(random_arrays("pointmaze", n=config.nu_size + 500), {"env": "pointmaze", "source": "test"})
+  grown = train_script._expert_size_from_dataset(cfg, config, {"num_sac_updates_per_step": 3}, big)
+  assert grown.nu_size == config.nu_size + 500 and grown.num_sac_updates_per_step == 3
+  assert "expert_size=10500" in capsys.readouterr().err
+  small = from_arrays(random_arrays("pointmaze", n=100), {"env": "pointmaze", "source": "test"})
+  assert train_script._expert_size_from_dataset(cfg, config, {}, small) is config
