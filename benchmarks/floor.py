@@ -65,27 +65,14 @@ def unit_functions(config):
   from lazyrl.data import replay
   from lazyrl.models import ensemble, training
 
-  spec, env, networks, update, advantage = mbrl.components(config)
-  bsz = config.sac_batch_size
+  spec, env, networks, update, _ = mbrl.components(config)
   lo, hi = config.model_min_logvar, config.model_max_logvar
   opt = training.make_optimizer(config)
   loss_grad = jax.value_and_grad(ensemble.nll_loss)
 
   def sac_update(state, sac_state, key):
-    k_model, k_actor, k_nu, k_coin, k_up = jax.random.split(key, 5)
-    batch = replay.sample(state.sac_buffer, k_model, bsz)
-    actor_batch = batch
-    if advantage:
-      if config.actor_state_source == "exploration":
-        actor_batch = mbrl._sample_nu(state, k_nu, bsz)  # pylint: disable=protected-access
-      else:
-        actor_batch = replay.sample(state.policy, k_actor, bsz)
-        if config.actor_state_source == "mixture" and config.policy_exp_ratio > 0:
-          use_nu = jax.random.uniform(k_coin) < config.policy_exp_ratio
-          actor_batch = jax.tree.map(lambda a, b: jnp.where(use_nu, a, b),
-                                     mbrl._sample_nu(state, k_nu, bsz), actor_batch)  # pylint: disable=protected-access
-    s, _ = update(sac_state, batch, actor_batch, k_up)
-    return s
+    batch, actor_batch, k_up = mbrl.sac_batches(config, state, key)
+    return update(sac_state, batch, actor_batch, k_up)[0]
 
   def model_step(state, model, key):
     data = state.replay

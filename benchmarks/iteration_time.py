@@ -159,8 +159,7 @@ def main(argv=None) -> int:
              commit=commit(), date=datetime.date.today().isoformat(), overrides=args.set,
              exploration=source, host=platform.node(), cpu_count=os.cpu_count(),
              epoch_length=config.epoch_length, sac_updates_per_epoch=config.epoch_length * config.num_sac_updates_per_step)
-    slug = "cpu" if dev == "cpu" else dev.split()[1].lower() if len(dev.split()) > 1 else dev.lower()
-    slug += f"x{args.devices}" if args.devices > 1 else ""
+    slug = floor.device_slug(dev) + (f"x{args.devices}" if args.devices > 1 else "")
     name = f"iteration_{args.env}_{args.algo}_{seeds}seeds_{slug}{('_' + args.tag) if args.tag else ''}.json"
     with open(os.path.join(args.out, name), "w") as f:
       json.dump(r, f, indent=2)

@@ -62,7 +62,7 @@ def _expert_size_from_dataset(cfg, config, overrides, exploration):
   """A dataset larger than the preset's ν is used whole: ``expert_size`` follows it (spec §1.5 step
   4: ν is the exploration data; e.g. ``--exploration pointmaze:50000``, the 50000-sample maze run of
   paper Fig. 4). A smaller one keeps the preset (and ``lazyrl.init`` says it is too small)."""
-  extra = config.exploration_to_model_buffer if config.exploration_includes_initial else 0
+  extra = config.nu_size - config.expert_size  # the initial rows, where ν includes them
   n = int(exploration.observations.shape[0]) - extra
   if n <= config.expert_size:
     return config

@@ -288,30 +288,40 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
                        finite=faults == 0, faults=faults)
 
 
+def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Transition, replay.Transition, jax.Array]:
+  """One SAC update's data (spec §1.4-1.5): the critic's batch (model rollouts, or real data with
+  probability ``real_data_ratio``), the actor's batch (the same, or for LAMPS's disadvantage loss
+  the ``actor_state_source`` states) and the update's own key. ``benchmarks/floor.py`` times it."""
+  _, _, _, _, advantage = components(config)
+  bsz = config.sac_batch_size
+  k_model, k_real, k_use, k_actor, k_coin, k_nu, k_up = jax.random.split(key, 7)
+  batch = replay.sample(state.sac_buffer, k_model, bsz)
+  if config.real_data_ratio > 0:
+    real = replay.sample(state.replay, k_real, bsz)
+    use_real = jax.random.uniform(k_use) < config.real_data_ratio
+    batch = jax.tree.map(lambda r, m: jnp.where(use_real, r, m), real, batch)
+  actor_batch = batch
+  if advantage:
+    source = config.actor_state_source
+    if source == "exploration":
+      actor_batch = _sample_nu(state, k_nu, bsz)
+    else:
+      actor_batch = replay.sample(state.policy, k_actor, bsz)
+      if source == "mixture" and config.policy_exp_ratio > 0:
+        use_nu = jax.random.uniform(k_coin) < config.policy_exp_ratio
+        actor_batch = jax.tree.map(lambda a, b: jnp.where(use_nu, a, b),
+                                   _sample_nu(state, k_nu, bsz), actor_batch)
+  return batch, actor_batch, k_up
+
+
 def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingState, Metrics]:
   """Step 5: ``num_sac_updates_per_step`` updates (standard or disadvantage, spec §1.4)."""
-  _, _, _, update, advantage = components(config)
+  _, _, _, update, _ = components(config)
   bsz = config.sac_batch_size
 
   def one(carry, key):
     s, acc = carry
-    k_model, k_real, k_use, k_actor, k_coin, k_nu, k_up = jax.random.split(key, 7)
-    batch = replay.sample(state.sac_buffer, k_model, bsz)
-    if config.real_data_ratio > 0:
-      real = replay.sample(state.replay, k_real, bsz)
-      use_real = jax.random.uniform(k_use) < config.real_data_ratio
-      batch = jax.tree.map(lambda r, m: jnp.where(use_real, r, m), real, batch)
-    actor_batch = batch
-    if advantage:
-      source = config.actor_state_source
-      if source == "exploration":
-        actor_batch = _sample_nu(state, k_nu, bsz)
-      else:
-        actor_batch = replay.sample(state.policy, k_actor, bsz)
-        if source == "mixture" and config.policy_exp_ratio > 0:
-          use_nu = jax.random.uniform(k_coin) < config.policy_exp_ratio
-          actor_batch = jax.tree.map(lambda a, b: jnp.where(use_nu, a, b),
-                                     _sample_nu(state, k_nu, bsz), actor_batch)
+    batch, actor_batch, k_up = sac_batches(config, state, key)
     s, m = update(s, batch, actor_batch, k_up)
     acc = {k: acc[k] + m[k] for k in SAC_METRICS} | {"alpha": m["alpha"], "updates": acc["updates"] + 1}
     return (s, acc), None
