@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from lazyrl import finite_mdp as fm
 from lazyrl import pdam
 
-from test_identities import _instance, np_occupancy, np_performance
+from test_identities import _instance, np_occupancy, np_performance, sizes
 
 
 @pytest.fixture(autouse=True)
@@ -46,10 +46,6 @@ def _triples(M_star, d):
   s, a, s2 = np.meshgrid(np.arange(S), np.arange(A), np.arange(S), indexing="ij")
   w = np.asarray(d)[:, :, None] * np.asarray(M_star)
   return s.ravel(), a.ravel(), s2.ravel(), w.ravel()
-
-
-sizes = st.tuples(st.integers(0, 10_000), st.sampled_from([2, 5]), st.sampled_from([1, 3]),
-                  st.sampled_from([0.0, 0.5, 0.9, 0.97]))
 
 
 @settings(max_examples=6, deadline=None)
