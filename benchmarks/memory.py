@@ -1,0 +1,67 @@
+#!/usr/bin/env python
+"""XLA's buffer assignment of the compiled multi-seed epoch: state, temporaries, buffer copies.
+
+    python benchmarks/memory.py --env ant --seeds 5
+    python benchmarks/memory.py --env ant --seeds 1 --set sac_hidden_size=64 --set model_hidden_size=32
+
+Compiles ``runner.epoch_seeds`` on abstract states (``jax.eval_shape``: nothing is allocated) and
+prints ``compiled.memory_analysis()``: argument (state) bytes and temporary bytes, plus the number
+of ``copy`` ops in the optimized HLO whose shape holds the SAC buffer's row count (whole-buffer
+copies; see benchmarks/README.md, "Memory"). Compile time only: runs on any backend.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import jax
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import iteration_time  # noqa: E402
+
+
+def _bytes(tree) -> int:
+  return int(sum(np.prod(l.shape) * l.dtype.itemsize for l in jax.tree.leaves(tree)
+                 if not jax.dtypes.issubdtype(l.dtype, jax.dtypes.prng_key)))
+
+
+def main(argv=None) -> int:
+  from lazyrl import config as cfg
+  from lazyrl import runner
+  from lazyrl.config import ALGOS
+  from lazyrl.envs.registry import env_names
+  from lazyrl.errors import LazyRLError
+  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p.add_argument("--env", required=True, choices=env_names())
+  p.add_argument("--algo", default="lamps", choices=ALGOS)
+  p.add_argument("--seeds", type=int, default=5)
+  p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+  args = p.parse_args(argv)
+  if args.seeds < 1:
+    print("memory.py: error: --seeds must be >= 1", file=sys.stderr)
+    return 2
+  try:
+    config = cfg.make_config(args.env, args.algo, **dict(cfg.parse_override(s) for s in args.set))
+    exploration, _ = iteration_time.exploration_for(config, "random")
+  except LazyRLError as e:
+    print(f"memory.py: error: {e}", file=sys.stderr)
+    return 2
+  states = jax.eval_shape(lambda k: runner.init_seeds(config, k, exploration),
+                          runner.seed_keys(range(args.seeds)))
+  compiled = runner.epoch_seeds.lower(config, states).compile()
+  m = compiled.memory_analysis()
+  rows = states.sac_buffer.data["obs"].shape[1]
+  copies = sum(1 for line in compiled.as_text().split("\n")
+               if f",{rows}" in line and " copy(" in line)
+  gb = 1e9
+  print(f"{args.env} {args.algo} {args.seeds} seeds: state {_bytes(states) / gb:.2f} GB (SAC buffer "
+        f"{_bytes(states.sac_buffer.data) / gb:.2f} GB, {rows} rows); arguments "
+        f"{m.argument_size_in_bytes / gb:.2f} GB, temporaries {m.temp_size_in_bytes / gb:.2f} GB; "
+        f"whole-buffer copy ops {copies}; commit {iteration_time.commit()}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
