@@ -37,7 +37,6 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
@@ -67,8 +66,7 @@ def unit_functions(config):
 
   spec, env, networks, update, _ = mbrl.components(config)
   lo, hi = config.model_min_logvar, config.model_max_logvar
-  opt = training.make_optimizer(config)
-  loss_grad = jax.value_and_grad(ensemble.nll_loss)
+  model_minibatch = training.make_minibatch_step(config)
 
   def sac_update(state, sac_state, key):
     batch, actor_batch, k_up = mbrl.sac_batches(config, state, key)
@@ -81,14 +79,14 @@ def unit_functions(config):
     x = jnp.concatenate([d["obs"], d["action"]], axis=-1)
     y = ensemble.targets(d["obs"], d["next_obs"], d["reward"])
     valid = jnp.ones((config.model_batch_size,), bool)
-    _, grads = loss_grad(model.params, model.normalizer(x), y, valid, lo, hi)
-    updates, opt_state = opt.update(grads, model.opt_state, model.params)
-    return model.replace(params=optax.apply_updates(model.params, updates), opt_state=opt_state)
+    params, opt_state, _, _ = model_minibatch(model.params, model.opt_state, model.normalizer(x), y,
+                                              valid, rows, key)
+    return model.replace(params=params, opt_state=opt_state)
 
   def model_epoch(state, model, key):
     data = state.replay
-    order = training._random_order(key, data.size, data.storage)  # pylint: disable=protected-access
-    v_max = data.storage if config.validation_ratio == 0 else int(data.storage * config.validation_ratio) + 1
+    order = training.random_order(key, data.size, data.storage)
+    v_max = training.validation_width(config, data.storage)
     idx = order[:v_max]
     x = jnp.concatenate([data.data["obs"][idx], data.data["action"][idx]], axis=-1)
     y = ensemble.targets(data.data["obs"][idx], data.data["next_obs"][idx], data.data["reward"][idx])

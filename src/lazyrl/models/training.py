@@ -46,16 +46,63 @@ def init_model(config, key: jax.Array, obs_size: int, action_size: int) -> Model
                     elites=jnp.arange(config.num_elites, dtype=jnp.int32))
 
 
-def _random_order(key: jax.Array, n_valid: jax.Array, storage: int) -> jax.Array:
+def random_order(key: jax.Array, n_valid: jax.Array, storage: int) -> jax.Array:
   """A uniformly random permutation of ``[0, n_valid)`` in the first ``n_valid`` slots."""
   u = jax.random.uniform(key, (storage,))
   return jnp.argsort(jnp.where(jnp.arange(storage) < n_valid, u, 2.0)).astype(jnp.int32)
+
+
+def validation_width(config, storage: int) -> int:
+  """Static number of validation slots of a fit over a ring of ``storage`` rows.
+
+  ``⌊storage·validation_ratio⌋ + 1`` bounds the holdout; with ``validation_ratio == 0`` mbrl-lib
+  scores the training rows, so every slot may be used.
+  """
+  return storage if config.validation_ratio == 0 else int(storage * config.validation_ratio) + 1
 
 
 # extra_loss(params, x, rows, valid, key) -> scalar: x the normalised inputs (E, B, in) of the
 # minibatch, rows (E, B) their row indices into the data ring, valid (B,) the real (non-padding)
 # minibatch slots, key a fresh PRNG key per minibatch.
 ExtraLoss = Callable[[ensemble.Params, jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
+
+
+def make_minibatch_step(config, extra_loss: Optional[ExtraLoss] = None):
+  """One minibatch of the fit (spec §1.3): the gradient of the Gaussian NLL (plus ``extra_loss``)
+  over each member's own rows, then one Adam step (:func:`make_optimizer`).
+
+  Returns ``step(params, opt_state, x, y, valid, rows, key) -> (params, opt_state, nll, extra)``:
+  ``x`` (E, B, in) normalised inputs, ``y`` (E, B, out) targets, ``valid`` (B,) the real slots,
+  ``rows`` (E, B) their indices into the data ring and ``key`` are only read by ``extra_loss``;
+  ``extra`` is 0 without it. :func:`fit` and ``benchmarks/floor.py`` both time this step.
+  """
+  lo, hi = config.model_min_logvar, config.model_max_logvar
+  opt = make_optimizer(config)
+
+  if extra_loss is None:
+    loss_grad = jax.value_and_grad(ensemble.nll_loss)
+
+    def gradient(params, x, y, valid, rows, key):
+      del rows, key
+      nll, grads = loss_grad(params, x, y, valid, lo, hi)
+      return nll, jnp.float32(0), grads
+  else:
+    def nll_plus_extra(params, x, y, valid, rows, key):
+      nll = ensemble.nll_loss(params, x, y, valid, lo, hi)
+      extra = extra_loss(params, x, rows, valid, key)
+      return nll + extra, (nll, extra)
+    total_grad = jax.value_and_grad(nll_plus_extra, has_aux=True)
+
+    def gradient(params, x, y, valid, rows, key):
+      (_, (nll, extra)), grads = total_grad(params, x, y, valid, rows, key)
+      return nll, extra, grads
+
+  def step(params, opt_state, x, y, valid, rows, key):
+    nll, extra, grads = gradient(params, x, y, valid, rows, key)
+    updates, opt_state = opt.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, nll, extra
+
+  return step
 
 
 def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
@@ -80,9 +127,9 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   n_val = jnp.floor(n.astype(jnp.float32) * config.validation_ratio).astype(jnp.int32)
   n_train = n - n_val
   k_order, k_boot, k_epochs = jax.random.split(key, 3)
-  order = _random_order(k_order, n, storage)
+  order = random_order(k_order, n, storage)
   # Validation rows (mbrl-lib evaluates on the training rows when the holdout is empty).
-  v_max = storage if config.validation_ratio == 0 else int(storage * config.validation_ratio) + 1
+  v_max = validation_width(config, storage)
   v_start = jnp.where(n_val > 0, n_train, 0)
   v_count = jnp.where(n_val > 0, n_val, n_train)
   v_idx = order[jnp.minimum(v_start + jnp.arange(v_max), storage - 1)]
@@ -91,34 +138,23 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   # Bootstrap: per member, n_train rows of the training split drawn with replacement.
   boot = order[jax.random.randint(k_boot, (e, storage), 0, jnp.maximum(n_train, 1))]
 
-  opt = make_optimizer(config)
-  loss_grad = jax.value_and_grad(ensemble.nll_loss)
-  if extra_loss is not None:
-    def nll_plus_extra(params, x, y, valid, rows, k):
-      nll = ensemble.nll_loss(params, x, y, valid, lo, hi)
-      extra = extra_loss(params, x, rows, valid, k)
-      return nll + extra, (nll, extra)
-    total_grad = jax.value_and_grad(nll_plus_extra, has_aux=True)
+  step = make_minibatch_step(config, extra_loss)
   num_batches = (n_train + bsz - 1) // bsz
 
   def score(params):
     return ensemble.mse_score(params, x_val, y_val, v_mask, lo, hi)
 
   def train_epoch(params, opt_state, key):
-    positions = jnp.concatenate([_random_order(key, n_train, storage), jnp.zeros((bsz,), jnp.int32)])
+    positions = jnp.concatenate([random_order(key, n_train, storage), jnp.zeros((bsz,), jnp.int32)])
 
     def minibatch(i, carry):
       params, opt_state, total = carry[:3]
       pos = jax.lax.dynamic_slice(positions, (i * bsz,), (bsz,))
       valid = i * bsz + jnp.arange(bsz) < n_train
       rows = boot[:, pos]                                   # (E, B): each member its own rows
-      if extra_loss is None:
-        loss, grads = loss_grad(params, xn[rows], y_all[rows], valid, lo, hi)
-      else:
-        (_, (loss, extra)), grads = total_grad(params, xn[rows], y_all[rows], valid, rows,
-                                               jax.random.fold_in(key, i))
-      updates, opt_state = opt.update(grads, opt_state, params)
-      out = (optax.apply_updates(params, updates), opt_state, total + loss)
+      params, opt_state, loss, extra = step(params, opt_state, xn[rows], y_all[rows], valid, rows,
+                                            jax.random.fold_in(key, i))
+      out = (params, opt_state, total + loss)
       return out if extra_loss is None else out + (carry[3] + extra,)
 
     init = (params, opt_state, jnp.float32(0))

@@ -1,0 +1,85 @@
+"""The benchmark scripts on a tiny config: the JSON they write (issue: performance, item 6), the
+floor arithmetic, and their bad-input exits. No timing is asserted here (timings live in
+``benchmarks/``)."""
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from engine_helpers import TINY, tiny_config
+
+BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+sys.path.insert(0, BENCH)
+import floor  # noqa: E402
+import iteration_time  # noqa: E402
+
+TINY_SET = [x for k, v in TINY.items() for x in ("--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}")]
+REQUIRED = ("device", "env", "algo", "seeds", "epoch_s", "floor_s", "compile_s", "peak_memory_bytes",
+            "jax_version", "commit", "date")
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+  out = tmp_path_factory.mktemp("bench")
+  argv = ["--env", "halfcheetah", "--seeds", "1", "--epochs", "1", "--warmup", "0",
+          "--exploration", "random", "--out", str(out), "--tag", "t"] + TINY_SET
+  assert iteration_time.main(argv) == 0
+  files = os.listdir(out)
+  assert files == ["iteration_halfcheetah_lamps_1seeds_cpu_t.json"]
+  with open(out / files[0]) as f:
+    return json.load(f)
+
+
+def test_iteration_time_json_has_the_required_keys(result):
+  assert set(REQUIRED) <= set(result)
+  assert result["device"] == "cpu" and result["env"] == "halfcheetah" and result["algo"] == "lamps"
+  assert result["seeds"] == 1 and result["devices"] == 1
+  for k in ("epoch_s", "floor_s", "compile_s", "peak_memory_bytes"):
+    assert result[k] > 0, k
+  assert result["epoch_s"] == result["epoch_times_s"][0]
+
+
+def test_floor_is_the_sum_of_count_times_unit_time(result):
+  (counts,) = result["epoch_counts"]
+  units = result["units"]
+  assert set(units) == set(floor.UNITS)
+  parts = {k: counts[k] * units[k]["per_iteration_s"] for k in floor.UNITS}
+  np.testing.assert_allclose(result["floor_s"], sum(parts.values()), rtol=1e-12)
+  for k in floor.UNITS:
+    np.testing.assert_allclose(result["floor_parts_s"][k], parts[k], rtol=1e-12)
+    assert units[k]["per_iteration_s"] == pytest.approx(np.median(units[k]["times_s"]) / units[k]["iterations"])
+  np.testing.assert_allclose(result["epoch_over_floor"], result["epoch_s"] / result["floor_s"], rtol=1e-12)
+
+
+def test_epoch_counts_follow_the_config(result):
+  """The counts the floor multiplies: SAC updates from the schedule, env and eval steps from the
+  config, model work from the fits the epoch actually ran."""
+  (c,) = result["epoch_counts"]
+  config = tiny_config("halfcheetah", "lamps")
+  epoch_length, per_step, interval = config.epoch_length, config.num_sac_updates_per_step, config.train_interval
+  assert epoch_length % interval == 0
+  assert c["sac_update"] == (epoch_length - (interval - 1)) * per_step  # no SAC update before the first fit
+  assert c["env_step"] == epoch_length and c["eval_step"] == config.episode_length
+  assert 1 <= c["model_epoch"] <= (epoch_length // interval) * config.num_epochs_train_model
+  assert c["model_step"] >= c["model_epoch"]  # at least one minibatch per model epoch
+  assert c["rollout_step"] == epoch_length // interval  # one rollout of length 1 per fit in epoch 0
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--seeds", "0"], "--seeds values"),
+    (["--epochs", "0"], "--epochs must be"),
+    (["--set", "no_such_field=1"], "no_such_field"),
+])
+def test_iteration_time_rejects_bad_input(argv, needle, capsys, tmp_path):
+  assert iteration_time.main(["--env", "halfcheetah", "--out", str(tmp_path)] + argv) == 2
+  err = capsys.readouterr().err
+  assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+  assert os.listdir(tmp_path) == []
+
+
+def test_floor_rejects_an_unknown_env(capsys):
+  with pytest.raises(SystemExit) as e:
+    floor.main(["--env", "nope"])
+  assert e.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
