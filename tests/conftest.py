@@ -7,7 +7,8 @@ down (the tiny test configs run in milliseconds either way).
 
 **Memory maps.** XLA:CPU links every compiled program into the process through LLVM ORC, which
 maps each of its sections separately: one tiny-config epoch program holds about 4,300 mappings
-(``/proc/self/maps``) for as long as it is alive (llvm/llvm-project#63236). A pytest-xdist worker
+(``/proc/self/maps``; ``benchmarks/memory_maps.py``) for as long as it is alive
+(llvm/llvm-project#63236). A pytest-xdist worker
 that keeps every program of the files it ran passes ``vm.max_map_count`` (65530 by default) after
 a dozen such programs, and the next ``mmap`` fails inside LLVM's RuntimeDyld: the worker dies with
 SIGSEGV or SIGABRT in the middle of a compile or a persistent-cache write, on whichever test comes
@@ -25,19 +26,12 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from engine_helpers import memory_maps  # noqa: E402
+
 _cache = os.environ.get("LAZYRL_TEST_JAX_CACHE", os.path.expanduser("~/.cache/lazyrl/jax-test-cache"))
 if _cache:
   jax.config.update("jax_compilation_cache_dir", _cache)
   jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
-
-
-def memory_maps() -> int:
-  """Number of memory mappings of this process (0 where ``/proc`` has no maps file)."""
-  try:
-    with open("/proc/self/maps", "rb") as f:
-      return sum(1 for _ in f)
-  except OSError:
-    return 0
 
 
 def memory_map_limit() -> int:

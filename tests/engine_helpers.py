@@ -36,5 +36,15 @@ def exploration(env: str = "halfcheetah", n: int = 60) -> lazyrl.Exploration:
   return from_arrays(random_arrays(env, n), {"env": env, "source": "random-test"})
 
 
+def memory_maps() -> int:
+  """Number of memory mappings of this process (0 where ``/proc`` has no maps file): XLA:CPU's
+  compiled programs hold thousands each (``tests/conftest.py``, ``benchmarks/memory_maps.py``)."""
+  try:
+    with open("/proc/self/maps", "rb") as f:
+      return sum(1 for _ in f)
+  except OSError:
+    return 0
+
+
 single_init = jax.jit(lazyrl.init, static_argnums=0)
 single_step = jax.jit(lazyrl.lamps_step, static_argnums=0)
