@@ -158,6 +158,7 @@ def main(argv=None) -> int:
     r.update(device=dev, env=args.env, algo=args.algo, jax_version=jax.__version__,
              commit=commit(), date=datetime.date.today().isoformat(), overrides=args.set,
              exploration=source, host=platform.node(), cpu_count=os.cpu_count(),
+             xla_flags=os.environ.get("XLA_FLAGS", ""),
              epoch_length=config.epoch_length, sac_updates_per_epoch=config.epoch_length * config.num_sac_updates_per_step)
     slug = floor.device_slug(dev) + (f"x{args.devices}" if args.devices > 1 else "")
     name = f"iteration_{args.env}_{args.algo}_{seeds}seeds_{slug}{('_' + args.tag) if args.tag else ''}.json"

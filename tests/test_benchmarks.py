@@ -39,6 +39,7 @@ def test_iteration_time_json_has_the_required_keys(result):
   for k in ("epoch_s", "floor_s", "compile_s", "peak_memory_bytes"):
     assert result[k] > 0, k
   assert result["epoch_s"] == result["epoch_times_s"][0]
+  assert result["xla_flags"] == os.environ.get("XLA_FLAGS", "")  # a run under other XLA flags says so
 
 
 def test_floor_is_the_sum_of_count_times_unit_time(result):
