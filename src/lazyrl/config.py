@@ -50,6 +50,7 @@ class Config:
   env: str
   algo: str = "lamps"
   backend: str = "mjx"
+  mjx_solver: str = "brax"              # "brax": each env's own MJX solver; "fast": ant's (registry.MJX_SOLVERS)
   sysid_preset: str = "paper"
 
   # Run length and the real environment.
@@ -343,6 +344,10 @@ def validate(config: Config) -> Config:
   need(c.algo in ALGOS, f"unknown algo {c.algo!r}; valid choices: {', '.join(ALGOS)}")
   need(c.backend in spec.backends,
        f"backend {c.backend!r} is not available for env {c.env!r}; valid choices: {', '.join(spec.backends)}")
+  need(c.mjx_solver in registry.MJX_SOLVERS,
+       f"mjx_solver {c.mjx_solver!r} is invalid; valid choices: {', '.join(registry.MJX_SOLVERS)}")
+  need(c.mjx_solver == "brax" or c.backend == "mjx",
+       f"mjx_solver {c.mjx_solver!r} needs backend 'mjx', got {c.backend!r}")
   need(c.sysid_preset in SYSID_PRESETS, f"sysid_preset must be one of {', '.join(SYSID_PRESETS)}")
   need(c.sac_policy in SAC_POLICIES,
        f"sac_policy {c.sac_policy!r} is invalid; valid choices: {', '.join(SAC_POLICIES)}")

@@ -80,7 +80,7 @@ def components(config):
   """Env, networks and update functions of a config (built once per config)."""
   spec = registry.get_env_spec(config.env)
   with jax.ensure_compile_time_eval():  # the env's arrays are constants, even when first built in a trace
-    env = registry.make_env(config.env, config.backend)
+    env = registry.make_env(config.env, config.backend, config.mjx_solver)
   networks = Networks(spec.observation_size, spec.action_size, config.sac_hidden_size,
                       config.deterministic_policy)
   advantage = config.is_lamps and config.policy_exp_ratio <= 1.0

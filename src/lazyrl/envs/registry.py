@@ -12,10 +12,18 @@ import importlib
 from typing import Callable
 
 import jax
+import mujoco
+from brax.envs.base import Wrapper
 
 from lazyrl.errors import LazyRLError
 
 BACKENDS = ("mjx", "generalized", "positional", "spring")
+# MJX constraint-solver settings (``Config.mjx_solver``): "brax" keeps each Brax env's own (Brax
+# tunes only ant and humanoid for MJX); "fast" gives every env the settings Brax uses for ant and
+# humanoid on MJX: Newton solver, 1 iteration, 4 line-search steps, Euler damping off.
+MJX_SOLVERS = ("brax", "fast")
+FAST_MJX_OPTIONS = {"opt.solver": mujoco.mjtSolver.mjSOL_NEWTON, "opt.iterations": 1,
+                    "opt.ls_iterations": 4, "opt.disableflags": mujoco.mjtDisableBit.mjDSBL_EULERDAMP}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,11 +86,25 @@ def get_env_spec(name: str) -> EnvSpec:
   return _REGISTRY[name]
 
 
-def make_env(name: str, backend: str = "mjx"):
-  """Builds the real environment ``name`` on ``backend`` (a ``brax.envs.Env``)."""
+def make_env(name: str, backend: str = "mjx", mjx_solver: str = "brax"):
+  """Builds the real environment ``name`` on ``backend`` (a ``brax.envs.Env``).
+
+  ``mjx_solver="fast"`` (MJX only) replaces the env's constraint-solver options by
+  ``FAST_MJX_OPTIONS`` (see ``MJX_SOLVERS``); ant and humanoid already use them.
+  """
   spec = get_env_spec(name)
   if backend not in spec.backends:
     raise LazyRLError(
         f"backend {backend!r} is not available for env {name!r}; valid choices: "
         f"{', '.join(spec.backends)}")
-  return spec.make(backend)
+  if mjx_solver not in MJX_SOLVERS:
+    raise LazyRLError(f"unknown mjx_solver {mjx_solver!r}; valid choices: {', '.join(MJX_SOLVERS)}")
+  if mjx_solver != "brax" and backend != "mjx":
+    raise LazyRLError(f"mjx_solver {mjx_solver!r} needs backend 'mjx', got {backend!r}")
+  env = spec.make(backend)
+  if mjx_solver == "fast":
+    base = env
+    while isinstance(base, Wrapper):  # a Wrapper's attributes read through to .env, not written
+      base = base.env
+    base.sys = base.sys.tree_replace(FAST_MJX_OPTIONS)
+  return env
