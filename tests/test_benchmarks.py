@@ -84,3 +84,16 @@ def test_floor_rejects_an_unknown_env(capsys):
   with pytest.raises(SystemExit) as e:
     floor.main(["--env", "nope"])
   assert e.value.code == 2 and "invalid choice: 'nope'" in capsys.readouterr().err
+
+
+def test_mjx_solver_benchmark_compares_the_two_settings(tmp_path):
+  """ant already uses Brax's fast MJX options, so both settings give the same trajectories."""
+  import mjx_solver  # noqa: E402
+  assert mjx_solver.main(["--envs", "ant", "--batch", "2", "--steps", "10", "--repeats", "1",
+                          "--out", str(tmp_path)]) == 0
+  res = json.load(open(tmp_path / "mjx_solver_cpu.json"))
+  assert res["device"] == "cpu" and res["commit"] and res["fast_options"]["opt.iterations"] == 1
+  brax, fast = res["rows"]
+  assert (brax["mjx_solver"], fast["mjx_solver"]) == ("brax", "fast")
+  assert brax["env_steps_per_s"] > 0 and fast["speedup_vs_brax"] > 0
+  assert fast["mean_abs_reward_diff"] == 0.0 and fast["obs_rms_diff_last"] == 0.0 and fast["obs_rms"] > 0

@@ -51,6 +51,35 @@ def test_unknown_env_and_backend():
     registry.make_env("pointmaze", "spring")
 
 
+def _opt(env):
+  while isinstance(env, registry.Wrapper):
+    env = env.env
+  o = env.sys.opt
+  return int(o.solver), int(o.iterations), int(o.ls_iterations), int(o.disableflags)
+
+
+def test_fast_mjx_solver_is_brax_ant_setting_for_every_env():
+  """``mjx_solver="fast"`` gives an env exactly the options Brax sets for ant (so ant is unchanged),
+  also under a wrapper (the options must land on the inner env, which steps, not on the wrapper)."""
+  assert _opt(registry.make_env("ant", "mjx", "fast")) == _opt(registry.make_env("ant", "mjx"))
+  hc_brax, hc_fast = _opt(registry.make_env("halfcheetah", "mjx")), _opt(registry.make_env("halfcheetah", "mjx", "fast"))
+  assert hc_brax[1:3] == (4, 50) and hc_fast[:3] == _opt(registry.make_env("ant", "mjx"))[:3] == (2, 1, 4)
+  assert hc_fast[3] & int(registry.mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+  b, o = locomotion._LOCOMOTION["hopper"][:2]
+  registry.register(registry.EnvSpec(name="_wrapped_hopper", termination=locomotion.no_termination,
+                                     make=lambda backend: locomotion.TruncateObservation(locomotion._make(b, o, backend), 5),
+                                     observation_size=5, action_size=3))
+  try:
+    wrapped = registry.make_env("_wrapped_hopper", "mjx", "fast")
+    assert _opt(wrapped)[1:3] == (1, 4) and "sys" not in vars(wrapped)
+  finally:
+    registry._REGISTRY.pop("_wrapped_hopper")
+  with pytest.raises(ValueError, match="valid choices: brax, fast"):
+    registry.make_env("hopper", "mjx", "newton")
+  with pytest.raises(ValueError, match="needs backend 'mjx'"):
+    registry.make_env("hopper", "generalized", "fast")
+
+
 def test_fast_reset_gives_brax_trajectories():
   """The kinematic MJX reset leaves trajectories unchanged (hopper reads x.pos in its obs)."""
   b, o = locomotion._LOCOMOTION["hopper"][:2]
