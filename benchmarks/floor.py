@@ -135,6 +135,7 @@ def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) ->
   Returns ``{unit: {"per_iteration_s", "compile_s", "iterations", "times_s"}}``: the median over
   ``reps`` runs of the scan, divided by its iteration count.
   """
+  from lazyrl.jax_utils import matmul_precision  # pylint: disable=import-outside-toplevel
   seeds = int(states.env_steps.shape[0])
   states = states.replace(sac_buffer=jax.vmap(_filled)(states.sac_buffer),
                           replay=jax.vmap(_filled)(states.replay),
@@ -147,7 +148,8 @@ def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) ->
     def run(states, carry, key, fn=fn, iters=iters):
       def body(c, k):
         return jax.vmap(fn)(states, c, jax.random.split(k, seeds)), None
-      return jax.lax.scan(body, carry, jax.random.split(key, iters))[0]
+      with matmul_precision(config):  # as lamps_step traces them
+        return jax.lax.scan(body, carry, jax.random.split(key, iters))[0]
 
     fresh = lambda: jax.tree.map(jnp.copy, jax.vmap(pick)(states))  # donated: written in place
     t0 = time.perf_counter()

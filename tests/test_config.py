@@ -79,6 +79,7 @@ def test_config_is_hashable_and_equal():
     (dict(actor_state_source="x"), "valid choices: mixture, exploration, policy_buffer"),
     (dict(rollout_schedule=(5, 1, 1, 1)), "rollout_schedule"),
     (dict(backend="warp"), "valid choices"),
+    (dict(matmul_precision="tf32"), "matmul_precision 'tf32' is invalid; valid choices: default, float32, tensorfloat32, bfloat16"),
     (dict(mjx_solver="newton"), "mjx_solver 'newton' is invalid; valid choices: brax, fast"),
     (dict(mjx_solver="fast", backend="generalized"), "mjx_solver 'fast' needs backend 'mjx'"),
     (dict(effective_model_rollouts_per_step=3, freq_train_model=3), "divisible by num_elites"),

@@ -124,3 +124,22 @@ def test_init_rejects_bad_exploration():
     lazyrl.init(cfg, jax.random.key(0), None)
   with pytest.raises(lazyrl.ExplorationError, match="for env 'hopper'"):
     lazyrl.init(cfg, jax.random.key(0), exploration("hopper"))
+
+
+def test_matmul_precision_reaches_every_matmul_of_the_epoch():
+  """``matmul_precision`` sets the precision of every float32 dot the epoch and init trace
+  (networks, gradients, model, evaluation); "default" leaves JAX's own (DEFAULT) in place."""
+  import re
+  ex = exploration("pointmaze")
+  seen = {}
+  for p, want in (("default", "DEFAULT"), ("float32", "HIGHEST")):
+    cfg = tiny_config("pointmaze", "lamps", matmul_precision=p, pdam_diagnostics=True)
+    state = jax.eval_shape(lambda k: lazyrl.init(cfg, k, ex), jax.random.key(0))
+    for fn, args in ((lambda s: lazyrl.lamps_step(cfg, s), (state,)),
+                     (lambda k: lazyrl.init(cfg, k, ex), (jax.random.key(0),))):
+      text = jax.jit(fn).lower(*args).as_text()
+      found = set(re.findall(r"dot_general[^\n]*precision = \[(\w+), \w+\]", text))
+      n = len(re.findall(r"dot_general", text))
+      assert n > 10 and found == {want}, (p, found, n)
+      seen[p] = n
+  assert seen["default"] == seen["float32"]  # same program, only the precision differs

@@ -31,6 +31,7 @@ import typing
 from typing import Any, Optional
 
 from lazyrl.envs import registry
+from lazyrl.jax_utils import MATMUL_PRECISIONS
 from lazyrl.errors import LazyRLError
 
 ALGOS = ("lamps", "mbpo", "mbpo-sysid", "mbpo-sysid-2x", "lamps-mm")
@@ -51,6 +52,7 @@ class Config:
   algo: str = "lamps"
   backend: str = "mjx"
   mjx_solver: str = "brax"              # "brax": each env's own MJX solver; "fast": ant's (registry.MJX_SOLVERS)
+  matmul_precision: str = "default"     # float32 matmuls: JAX's default (TF32 on recent GPUs) or jax_utils.MATMUL_PRECISIONS
   sysid_preset: str = "paper"
 
   # Run length and the real environment.
@@ -348,6 +350,8 @@ def validate(config: Config) -> Config:
        f"mjx_solver {c.mjx_solver!r} is invalid; valid choices: {', '.join(registry.MJX_SOLVERS)}")
   need(c.mjx_solver == "brax" or c.backend == "mjx",
        f"mjx_solver {c.mjx_solver!r} needs backend 'mjx', got {c.backend!r}")
+  need(c.matmul_precision in MATMUL_PRECISIONS,
+       f"matmul_precision {c.matmul_precision!r} is invalid; valid choices: {', '.join(MATMUL_PRECISIONS)}")
   need(c.sysid_preset in SYSID_PRESETS, f"sysid_preset must be one of {', '.join(SYSID_PRESETS)}")
   need(c.sac_policy in SAC_POLICIES,
        f"sac_policy {c.sac_policy!r} is invalid; valid choices: {', '.join(SAC_POLICIES)}")

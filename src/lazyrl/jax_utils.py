@@ -1,6 +1,7 @@
 """Small control-flow helpers for code that is jitted and vmapped over seeds."""
 from __future__ import annotations
 
+import contextlib
 from typing import Callable, TypeVar
 
 import jax
@@ -33,3 +34,15 @@ def all_finite(tree) -> jax.Array:
   leaves = [jnp.all(jnp.isfinite(v)) for v in jax.tree.leaves(tree)
             if jnp.issubdtype(jnp.asarray(v).dtype, jnp.inexact)]
   return jnp.all(jnp.stack(leaves)) if leaves else jnp.bool_(True)
+
+
+# Config.matmul_precision -> jax.default_matmul_precision; "default" keeps JAX's own setting, which
+# computes float32 matmuls in TF32 on NVIDIA GPUs from Ampere on and in float32 on the CPU (and
+# follows JAX_DEFAULT_MATMUL_PRECISION where that is set).
+MATMUL_PRECISIONS = ("default", "float32", "tensorfloat32", "bfloat16")
+
+
+def matmul_precision(config):
+  """The context in which ``config``'s computations are traced: its ``matmul_precision``."""
+  p = getattr(config, "matmul_precision", "default")
+  return contextlib.nullcontext() if p == "default" else jax.default_matmul_precision(p)
