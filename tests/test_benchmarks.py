@@ -8,6 +8,8 @@ import sys
 import numpy as np
 import pytest
 
+import lazyrl
+
 from engine_helpers import TINY, tiny_config
 
 BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
@@ -97,3 +99,23 @@ def test_mjx_solver_benchmark_compares_the_two_settings(tmp_path):
   assert (brax["mjx_solver"], fast["mjx_solver"]) == ("brax", "fast")
   assert brax["env_steps_per_s"] > 0 and fast["speedup_vs_brax"] > 0
   assert fast["mean_abs_reward_diff"] == 0.0 and fast["obs_rms_diff_last"] == 0.0 and fast["obs_rms"] > 0
+
+
+def test_unit_flops_match_a_hand_count(tmp_path, capsys):
+  """XLA's flop count of one branched-rollout step = rollout starts x (one ensemble member's
+  forward + one actor forward), counted by hand for pointmaze's paper config (matmuls only, so
+  XLA's count may exceed it by the elementwise work: within 3%)."""
+  import unit_flops  # noqa: E402
+  assert unit_flops.main(["--envs", "pointmaze", "--out", str(tmp_path)]) == 0
+  rows = {r["unit"]: r for r in json.load(open(tmp_path / "unit_flops.json"))["rows"]}
+  c = lazyrl.make_config("pointmaze", "lamps")
+  obs, act, h, hs = 4, 2, c.model_hidden_size, c.sac_hidden_size
+  member = 2 * ((obs + act) * h + (c.model_num_layers - 1) * h * h + h * 2 * (obs + 1))
+  actor = 2 * (obs * hs + hs * hs + hs * act)
+  starts = c.effective_model_rollouts_per_step * c.freq_train_model
+  expected = starts * (member + actor) / 1e9
+  assert expected <= rows["rollout_step"]["gflop"] <= 1.03 * expected
+  assert rows["sac_update"]["gflop"] > 0 and "tflop_per_s" not in rows["sac_update"]
+  (tmp_path / "bad.json").write_text("{}")
+  assert unit_flops.main(["--iteration-json", str(tmp_path / "bad.json"), "--out", str(tmp_path)]) == 2
+  assert "is not an iteration_time.py result" in capsys.readouterr().err
