@@ -4,8 +4,8 @@
 # Results: $OUT/bench/*.json and $OUT/bench/log.txt. Each env runs in its own process with a
 # wall-clock limit (PER_ENV_S), so one slow env cannot take the others' time.
 set -u
-[ -d .site/brax ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl 2>&1 | tail -2
-export PYTHONPATH=$PWD/.site:$PWD/src LAZYRL_COMMIT=${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
+. "$(dirname "$0")/../scripts/device_site.sh"
+export LAZYRL_COMMIT=${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT/bench"; LOG=$OUT/bench/log.txt
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$LOG" 2>&1
 for spec in ${BENCH:-ant:1,5 halfcheetah:1,5}; do

@@ -2,8 +2,7 @@
 # One device call for this session: train the five experts (scaled budget), then time LAMPS epochs.
 # usage (device machine, repo root): bash benchmarks/gpu_session_campaign.sh   (results under $OUT)
 set -u
-python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl 2>&1 | tail -2
-export PYTHONPATH=$PWD/.site:$PWD/src
+. "$(dirname "$0")/../scripts/device_site.sh"
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT/bench"
 LAZYRL_EXPERT_HARD_SECONDS=${EXPERT_HARD_S:-300} bash scripts/train_experts_gpu.sh "$OUT" "${EXPERT_SCALE:-0.62}" > "$OUT/experts_stdout.txt" 2>&1
 tail -15 "$OUT/log.txt"

@@ -19,10 +19,8 @@
 # $OUT/$NAME/device.txt (card, commit, settings); with PACK=1 (the default where nvidia-smi exists:
 # a device call brings back at most 8 files) they are one file instead, $OUT/$NAME.tar.
 set -u
-if [ -d .whl ] && command -v nvidia-smi >/dev/null; then
-  [ -d .site/brax ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl 2>&1 | tail -2
-  export PYTHONPATH=$PWD/.site:$PWD/src XLA_PYTHON_CLIENT_PREALLOCATE=${PREALLOCATE:-false}
-fi
+. "$(dirname "$0")/device_site.sh"
+command -v nvidia-smi >/dev/null && export XLA_PYTHON_CLIENT_PREALLOCATE=${PREALLOCATE:-false}
 export PYTHONUNBUFFERED=1
 NAME=${NAME:?set NAME, the results folder under \$OUT}
 OUT=${OUT:-/tmp/out}; WORK=${WORK:-/tmp/concurrent-runs}/$NAME
