@@ -55,6 +55,9 @@ def build_parser():
   p.add_argument("--checkpoint-every", type=_int_at_least("--checkpoint-every", 1), default=1,
                  help="checkpoint every N epochs (default 1)")
   p.add_argument("--no-progress", action="store_true", help="no progress bar")
+  p.add_argument("--compile-cache", metavar="DIR",
+                 help="JAX's persistent compilation cache (default $LAZYRL_COMPILE_CACHE or "
+                      "~/.cache/lazyrl/jax-compile; 'off' disables): a rerun of a config skips its compile")
   return p
 
 
@@ -78,9 +81,14 @@ def main(argv=None) -> int:
   from lazyrl import runner
   from lazyrl import sharding
   from lazyrl.data.exploration import load_exploration
+  from lazyrl.cache import enable_compilation_cache
   from lazyrl.errors import LazyRLError
 
   try:
+    if args.compile_cache not in (None, "off"):
+      if os.path.exists(args.compile_cache) and not os.path.isdir(args.compile_cache):
+        raise LazyRLError(f"--compile-cache {args.compile_cache!r} exists and is not a directory")
+    enable_compilation_cache(args.compile_cache)
     if args.resume:
       record = runner.read_run(args.resume)
       config = record["config_obj"]

@@ -238,3 +238,28 @@ def test_cli_expert_of_another_env(cli, capsys, tmp_path, expert_copy):
   code, err = _run(cli, capsys, "--env", "ant", "--expert", str(expert_copy),
                    "--out", str(tmp_path / "x.npz"))
   assert code == 2 and "made for env 'hopper', not 'ant'" in err
+
+
+@pytest.mark.parametrize("setting", ["dir", "off"])
+def test_compilation_cache_is_enabled_in_the_chosen_directory(setting, tmp_path):
+  """``lazyrl.cache.enable_compilation_cache`` (what train.py calls) in a fresh process: programs
+  land in ``$LAZYRL_COMPILE_CACHE``; ``off`` leaves JAX's cache off. (This test process has its own
+  cache configured, which the function keeps: checked last.)"""
+  import subprocess
+  import sys as _sys
+  from lazyrl.cache import enable_compilation_cache
+  target = tmp_path / "jit-cache"
+  code = ("import jax; from lazyrl.cache import enable_compilation_cache as e; d = e(); "
+          "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0); "
+          "jax.block_until_ready(jax.jit(lambda x: x * 2 + 1)(1.0)); print(d)")
+  env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+  env.update(LAZYRL_COMPILE_CACHE=str(target) if setting == "dir" else "off", JAX_PLATFORMS="cpu")
+  out = subprocess.run([_sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+  if setting == "dir":
+    assert out.stdout.strip().splitlines()[-1] == str(target) and any(target.iterdir())
+  else:
+    assert out.stdout.strip().splitlines()[-1] == "None" and not target.exists()
+  import jax
+  before = jax.config.jax_compilation_cache_dir
+  if before:  # conftest's test cache (LAZYRL_TEST_JAX_CACHE="" turns it off)
+    assert enable_compilation_cache(tmp_path / "other") == before  # an existing cache is kept

@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from lazyrl.cache import cache_dir
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
 from lazyrl.logging import atomic_write_bytes
@@ -510,12 +511,6 @@ def make_dataset(expert: Expert, samples: int | None = None, seed: int = DEFAULT
 # ----------------------------------------------------------------------------------------------
 # The cached default datasets
 # ----------------------------------------------------------------------------------------------
-
-
-def cache_dir() -> pathlib.Path:
-  """``$LAZYRL_CACHE_DIR`` if set, else ``~/.cache/lazyrl``."""
-  d = os.environ.get("LAZYRL_CACHE_DIR")
-  return pathlib.Path(d).expanduser() if d else pathlib.Path.home() / ".cache" / "lazyrl"
 
 
 def cached_dataset_path(env: str, expert_checksum: str, samples: int,

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from lazyrl.cache import cache_dir
 from lazyrl.envs import pointmaze as pm
 from lazyrl.errors import ExplorationError
 
@@ -455,11 +456,6 @@ def make_dataset(samples: int, seed: int, action_noise: float = ACTION_NOISE
       "generation_seconds": round(seconds, 3),
   }
   return arrays, metadata
-
-
-def cache_dir() -> str:
-  """``$LAZYRL_CACHE_DIR`` if set, else ``~/.cache/lazyrl``."""
-  return os.environ.get("LAZYRL_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "lazyrl")
 
 
 def dataset_filename(samples: int, seed: int = DEFAULT_SEED) -> str:
