@@ -99,7 +99,11 @@ def _make(brax_name: str, obs_size: int | None, backend: str, fast_reset: bool =
   env = brax_envs.get_environment(brax_name, backend=backend)
   if backend == "mjx" and fast_reset:
     env.pipeline_init = types.MethodType(_kinematic_init, env)
-  if obs_size is not None and env.observation_size != obs_size:
+  # Always wrapped (a no-op slice where Brax's observation already has ``obs_size`` entries):
+  # asking Brax's ``observation_size`` runs a whole reset op by op, ~15 s of MJX on a CPU (also under
+  # ``jax.ensure_compile_time_eval``, where ``components`` builds the env), and the wrapper answers
+  # ``observation_size`` without running anything (Brax's PPO trainer asks it too).
+  if obs_size is not None:
     env = TruncateObservation(env, obs_size)
   return env
 
