@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     return 0
   if args.seeds < 1:
     p.error("--seeds must be >= 1")
-  from iteration_time import commit  # pylint: disable=import-outside-toplevel
+  from iteration_time import commit, write_result  # pylint: disable=import-outside-toplevel
   runs = []
   with tempfile.TemporaryDirectory(prefix="lazyrl-compile-cache-") as cache:
     for i in range(2):
@@ -100,12 +100,8 @@ def main(argv=None) -> int:
                 command=" ".join(["python", "benchmarks/compile_cache.py"] + (argv if argv is not None else sys.argv[1:])))
   import jax  # pylint: disable=import-outside-toplevel
   result["jax_version"] = jax.__version__
-  os.makedirs(args.out, exist_ok=True)
   dev = "cpu" if device == "cpu" else "gpu"
-  path = os.path.join(args.out, f"compile_cache_{dev}{('_' + args.tag) if args.tag else ''}.json")
-  with open(path + ".tmp", "w") as f:
-    json.dump(result, f, indent=1)
-  os.replace(path + ".tmp", path)
+  path = write_result(args.out, f"compile_cache_{dev}{('_' + args.tag) if args.tag else ''}.json", result)
   print(json.dumps(dict(path=path, compile_saved_s=round(result["saved_s"]["compile_init"]
                                                            + result["saved_s"]["compile_epoch"], 1))))
   return 0

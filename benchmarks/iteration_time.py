@@ -42,6 +42,16 @@ def commit() -> str:
     return "unknown"
 
 
+def write_result(out_dir: str, name: str, result: dict) -> str:
+  """Writes ``result`` to ``out_dir/name`` atomically (a crash never leaves half a file); the path."""
+  os.makedirs(out_dir, exist_ok=True)
+  path = os.path.join(out_dir, name)
+  with open(path + ".tmp", "w") as f:
+    json.dump(result, f, indent=1)
+  os.replace(path + ".tmp", path)
+  return path
+
+
 def device_name() -> str:
   d = jax.devices()[0]
   return "cpu" if d.platform == "cpu" else d.device_kind
@@ -162,8 +172,7 @@ def main(argv=None) -> int:
              epoch_length=config.epoch_length, sac_updates_per_epoch=config.epoch_length * config.num_sac_updates_per_step)
     slug = floor.device_slug(dev) + (f"x{args.devices}" if args.devices > 1 else "")
     name = f"iteration_{args.env}_{args.algo}_{seeds}seeds_{slug}{('_' + args.tag) if args.tag else ''}.json"
-    with open(os.path.join(args.out, name), "w") as f:
-      json.dump(r, f, indent=2)
+    write_result(args.out, name, r)
     print(json.dumps({k: r[k] for k in ("device", "devices", "env", "algo", "seeds", "epoch_s", "floor_s",
                                         "epoch_over_floor", "compile_s", "peak_memory_bytes")}))
   return 0

@@ -27,7 +27,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "src"))
 
 from lazyrl.envs import registry  # noqa: E402
-from iteration_time import commit as commit_id, device_name  # noqa: E402  (same labels as every benchmark)
+from iteration_time import commit as commit_id, device_name, write_result  # noqa: E402  (same labels as every benchmark)
 
 
 def rollout_fn(env, steps: int):
@@ -97,12 +97,8 @@ def main(argv=None) -> int:
                 commit=commit_id(), date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                 fast_options={k: int(v) for k, v in registry.FAST_MJX_OPTIONS.items()}, rows=rows,
                 command=" ".join(["python", "benchmarks/mjx_solver.py"] + (argv if argv is not None else sys.argv[1:])))
-  os.makedirs(args.out, exist_ok=True)
   dev = "cpu" if result["device"] == "cpu" else "gpu"
-  path = os.path.join(args.out, f"mjx_solver_{dev}{('_' + args.tag) if args.tag else ''}.json")
-  with open(path + ".tmp", "w") as f:
-    json.dump(result, f, indent=1)
-  os.replace(path + ".tmp", path)
+  path = write_result(args.out, f"mjx_solver_{dev}{('_' + args.tag) if args.tag else ''}.json", result)
   print(json.dumps(dict(path=path, rows=len(rows))))
   return 0
 

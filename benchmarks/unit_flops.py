@@ -25,7 +25,7 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "..", "src"))
 
 import floor  # noqa: E402
-from iteration_time import commit  # noqa: E402
+from iteration_time import commit, write_result  # noqa: E402
 
 UNITS = ("sac_update", "model_step", "model_epoch", "rollout_step")
 
@@ -94,11 +94,7 @@ def main(argv=None) -> int:
   result = dict(benchmark="unit_flops", jax_version=jax.__version__, commit=commit(),
                 date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                 compiled_on=jax.devices()[0].platform, iteration_json=args.iteration_json, rows=rows)
-  os.makedirs(args.out, exist_ok=True)
-  path = os.path.join(args.out, f"unit_flops{('_' + args.tag) if args.tag else ''}.json")
-  with open(path + ".tmp", "w") as f:
-    json.dump(result, f, indent=1)
-  os.replace(path + ".tmp", path)
+  path = write_result(args.out, f"unit_flops{('_' + args.tag) if args.tag else ''}.json", result)
   print(json.dumps(dict(path=path, rows=len(rows))))
   return 0
 

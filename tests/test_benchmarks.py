@@ -119,3 +119,10 @@ def test_unit_flops_match_a_hand_count(tmp_path, capsys):
   (tmp_path / "bad.json").write_text("{}")
   assert unit_flops.main(["--iteration-json", str(tmp_path / "bad.json"), "--out", str(tmp_path)]) == 2
   assert "is not an iteration_time.py result" in capsys.readouterr().err
+
+
+def test_compile_cache_benchmark_rejects_bad_seeds(capsys):
+  import compile_cache  # noqa: E402
+  with pytest.raises(SystemExit) as e:
+    compile_cache.main(["--seeds", "0"])
+  assert e.value.code == 2 and "--seeds must be >= 1" in capsys.readouterr().err
