@@ -56,7 +56,8 @@ def child(env: str, algo: str, seeds: int, overrides: list[str], cache: str) -> 
   mark("compile_epoch")
   jax.block_until_ready(compiled(states))
   mark("run_epoch")
-  times["device"] = str(jax.devices()[0].device_kind if jax.devices()[0].platform != "cpu" else "cpu")
+  from iteration_time import device_name  # pylint: disable=import-outside-toplevel
+  times["device"] = device_name()
   return times
 
 

@@ -18,35 +18,21 @@ import os
 import sys
 
 import jax
-import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "..", "src"))
 
 import floor  # noqa: E402
-from iteration_time import commit, write_result  # noqa: E402
+from iteration_time import commit, exploration_for, write_result  # noqa: E402
 
 UNITS = ("sac_update", "model_step", "model_epoch", "rollout_step")
-
-
-def zero_exploration(config):
-  """An all-zero exploration dataset of the config's size (only its shapes matter here)."""
-  from lazyrl.data.exploration import from_arrays
-  from lazyrl.envs import registry
-  spec = registry.get_env_spec(config.env)
-  n = config.nu_size
-  obs = np.zeros((n, spec.observation_size), np.float32)
-  arrays = dict(observations=obs, actions=np.zeros((n, spec.action_size), np.float32),
-                next_observations=obs, rewards=np.zeros(n, np.float32), terminals=np.zeros(n, bool),
-                timeouts=np.zeros(n, bool))
-  return from_arrays(arrays, dict(env=config.env))
 
 
 def unit_flops(config, units=UNITS) -> dict[str, float]:
   """``{unit: flops of one iteration}`` for one seed of ``config``."""
   import lazyrl
-  ex = zero_exploration(config) if config.uses_exploration else None
+  ex = exploration_for(config, "random")[0]  # only its shapes matter here
   state = jax.eval_shape(lambda k: lazyrl.init(config, k, ex), jax.random.key(0))
   fns = floor.unit_functions(config)
   out = {}

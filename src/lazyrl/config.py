@@ -346,10 +346,7 @@ def validate(config: Config) -> Config:
   need(c.algo in ALGOS, f"unknown algo {c.algo!r}; valid choices: {', '.join(ALGOS)}")
   need(c.backend in spec.backends,
        f"backend {c.backend!r} is not available for env {c.env!r}; valid choices: {', '.join(spec.backends)}")
-  need(c.mjx_solver in registry.MJX_SOLVERS,
-       f"mjx_solver {c.mjx_solver!r} is invalid; valid choices: {', '.join(registry.MJX_SOLVERS)}")
-  need(c.mjx_solver == "brax" or c.backend == "mjx",
-       f"mjx_solver {c.mjx_solver!r} needs backend 'mjx', got {c.backend!r}")
+  registry.check_mjx_solver(c.mjx_solver, c.backend)
   need(c.matmul_precision in MATMUL_PRECISIONS,
        f"matmul_precision {c.matmul_precision!r} is invalid; valid choices: {', '.join(MATMUL_PRECISIONS)}")
   need(c.sysid_preset in SYSID_PRESETS, f"sysid_preset must be one of {', '.join(SYSID_PRESETS)}")

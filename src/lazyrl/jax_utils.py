@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 from typing import Callable, TypeVar
 
 import jax
@@ -44,5 +45,15 @@ MATMUL_PRECISIONS = ("default", "float32", "tensorfloat32", "bfloat16")
 
 def matmul_precision(config):
   """The context in which ``config``'s computations are traced: its ``matmul_precision``."""
-  p = getattr(config, "matmul_precision", "default")
+  p = config.matmul_precision
   return contextlib.nullcontext() if p == "default" else jax.default_matmul_precision(p)
+
+
+def at_config_precision(fn: Callable) -> Callable:
+  """Decorates ``fn(config, ...)`` so that it is traced under :func:`matmul_precision` of ``config``."""
+  @functools.wraps(fn)
+  def wrapped(config, *args, **kwargs):
+    with matmul_precision(config):
+      return fn(config, *args, **kwargs)
+
+  return wrapped

@@ -41,7 +41,7 @@ from lazyrl.data import replay
 from lazyrl.data.exploration import Exploration
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
-from lazyrl.jax_utils import all_finite, matmul_precision, maybe, strong
+from lazyrl.jax_utils import all_finite, at_config_precision, maybe, strong
 from lazyrl.models import rollouts, training
 
 Metrics = dict[str, jax.Array]
@@ -178,6 +178,7 @@ def _nu_arrays(config, spec, exploration: Exploration | None) -> dict[str, jax.A
               done=exploration.terminals[:n].astype(bool))
 
 
+@at_config_precision
 def init(config, key: jax.Array, exploration: Exploration | None = None) -> TrainingState:
   """The training state of one seed after spec §1.5 setup (steps 1-5).
 
@@ -186,11 +187,6 @@ def init(config, key: jax.Array, exploration: Exploration | None = None) -> Trai
   the first ``exploration_to_model_buffer`` rows of ν into the model-training buffer. Jittable and
   vmappable over ``key``.
   """
-  with matmul_precision(config):
-    return _init(config, key, exploration)
-
-
-def _init(config, key: jax.Array, exploration: Exploration | None) -> TrainingState:
   spec, _, networks, _, _ = components(config)
   nu = _nu_arrays(config, spec, exploration)
   k_sac, k_model, k_env, k_explore, k_next = jax.random.split(key, 5)
@@ -367,6 +363,7 @@ def _count_model_work(config, work: Metrics, fitted: jax.Array, state: TrainingS
           "model_minibatches": work["model_minibatches"] + epochs * batches}
 
 
+@at_config_precision
 def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   """Exactly one training epoch of ``config.algo`` (spec §1.5 loop body), then evaluation.
 
@@ -381,11 +378,6 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   ``model_extra_loss`` (the weighted value-moment loss of the last fit).
   """
   TRACE_COUNT["lamps_step"] += 1
-  with matmul_precision(config):
-    return _lamps_step(config, state)
-
-
-def _lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   spec = components(config)[0]
   state = _begin_epoch(config, state)
   acc0 = {k: jnp.float32(0) for k in SAC_METRICS} | {"alpha": state.sac.alpha, "updates": jnp.int32(0)}
@@ -462,17 +454,13 @@ def lamps_step_seeds(config, states: TrainingState) -> tuple[TrainingState, Metr
   return jax.vmap(one, in_axes=(0, None))(states, states.epoch[0])
 
 
+@at_config_precision
 def evaluate(config, state: TrainingState, key: jax.Array, episodes: int) -> Metrics:
   """Mean-action episodes in the real env (spec §1.5 step 6), vmapped over episodes.
 
   Returns ``eval_return`` (mean undiscounted return) and ``success_rate`` (fraction of episodes
   with return > 0).
   """
-  with matmul_precision(config):
-    return _evaluate(config, state, key, episodes)
-
-
-def _evaluate(config, state: TrainingState, key: jax.Array, episodes: int) -> Metrics:
   _, env, networks, _, _ = components(config)
   actor_params = state.sac.actor_params
 

@@ -86,6 +86,14 @@ def get_env_spec(name: str) -> EnvSpec:
   return _REGISTRY[name]
 
 
+def check_mjx_solver(mjx_solver: str, backend: str) -> None:
+  """``LazyRLError`` unless ``mjx_solver`` is one of ``MJX_SOLVERS`` usable on ``backend``."""
+  if mjx_solver not in MJX_SOLVERS:
+    raise LazyRLError(f"mjx_solver {mjx_solver!r} is invalid; valid choices: {', '.join(MJX_SOLVERS)}")
+  if mjx_solver != "brax" and backend != "mjx":
+    raise LazyRLError(f"mjx_solver {mjx_solver!r} needs backend 'mjx', got {backend!r}")
+
+
 def make_env(name: str, backend: str = "mjx", mjx_solver: str = "brax"):
   """Builds the real environment ``name`` on ``backend`` (a ``brax.envs.Env``).
 
@@ -97,10 +105,7 @@ def make_env(name: str, backend: str = "mjx", mjx_solver: str = "brax"):
     raise LazyRLError(
         f"backend {backend!r} is not available for env {name!r}; valid choices: "
         f"{', '.join(spec.backends)}")
-  if mjx_solver not in MJX_SOLVERS:
-    raise LazyRLError(f"unknown mjx_solver {mjx_solver!r}; valid choices: {', '.join(MJX_SOLVERS)}")
-  if mjx_solver != "brax" and backend != "mjx":
-    raise LazyRLError(f"mjx_solver {mjx_solver!r} needs backend 'mjx', got {backend!r}")
+  check_mjx_solver(mjx_solver, backend)
   env = spec.make(backend)
   if mjx_solver == "fast":
     base = env
