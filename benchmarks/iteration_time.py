@@ -129,6 +129,12 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: in
   return out
 
 
+def is_out_of_memory(e: BaseException) -> bool:
+  """True for XLA's RESOURCE_EXHAUSTED (a seed count whose state or temporaries do not fit)."""
+  return isinstance(e, (jax.errors.JaxRuntimeError, MemoryError)) and (
+      isinstance(e, MemoryError) or "RESOURCE_EXHAUSTED" in str(e) or "out of memory" in str(e).lower())
+
+
 def main(argv=None) -> int:
   from lazyrl import config as cfg
   from lazyrl import sharding
@@ -148,9 +154,12 @@ def main(argv=None) -> int:
   p.add_argument("--out", default=os.path.join(HERE, "results"))
   p.add_argument("--tag", default="", help="suffix for the result file name")
   p.add_argument("--no-floor", action="store_true", help="skip the unit-operation floor (benchmarks/floor.py)")
+  p.add_argument("--floor-seeds", type=int, nargs="+", metavar="N",
+                 help="measure the floor only for these seed counts (default: every one)")
   args = p.parse_args(argv)
-  if any(s < 1 for s in args.seeds) or args.epochs < 1 or args.warmup < 0:
-    print("iteration_time.py: error: --seeds values and --epochs must be >= 1, --warmup >= 0", file=sys.stderr)
+  if any(s < 1 for s in args.seeds + (args.floor_seeds or [])) or args.epochs < 1 or args.warmup < 0:
+    print("iteration_time.py: error: --seeds values, --floor-seeds values and --epochs must be >= 1, --warmup >= 0",
+          file=sys.stderr)
     return 2
   try:
     overrides = dict(cfg.parse_override(s) for s in args.set)
@@ -164,7 +173,17 @@ def main(argv=None) -> int:
   dev = device_name()
   os.makedirs(args.out, exist_ok=True)
   for seeds in args.seeds:
-    r = bench(config, seeds, exploration, args.epochs, args.warmup, args.devices, not args.no_floor)
+    with_floor = not args.no_floor and (args.floor_seeds is None or seeds in args.floor_seeds)
+    try:
+      r = bench(config, seeds, exploration, args.epochs, args.warmup, args.devices, with_floor)
+    except Exception as e:  # noqa: BLE001  (only an out-of-memory is recorded; the rest propagates)
+      if not is_out_of_memory(e):
+        raise
+      print(f"[bench] seeds={seeds}: out of device memory ({str(e).splitlines()[0][:200]})",
+            file=sys.stderr, flush=True)
+      r = {"seeds": seeds, "epoch_s": None, "floor_s": None, "epoch_over_floor": None, "compile_s": None,
+           "peak_memory_bytes": None, "devices": args.devices, "out_of_memory": True,
+           "error": str(e).splitlines()[0][:500]}
     r.update(device=dev, env=args.env, algo=args.algo, jax_version=jax.__version__,
              commit=commit(), date=datetime.date.today().isoformat(), overrides=args.set,
              exploration=source, host=platform.node(), cpu_count=os.cpu_count(),

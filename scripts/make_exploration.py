@@ -93,6 +93,10 @@ def parse_args(argv):
   p.add_argument("--eval-episodes", type=_positive_int, default=None,
                  help="evaluation episodes, >= 10 (default 128 after training, 10 for --expert)")
   p.add_argument("--backend", default="mjx", help="Brax backend (default mjx, what lazyrl trains on)")
+  p.add_argument("--mjx-solver", default="brax",
+                 help="constraint solver of the env the expert trains in: brax (default, the env lazyrl "
+                      "trains on) or fast (Config.mjx_solver='fast', 4-9x faster PPO on halfcheetah/hopper/"
+                      "walker2d); datasets are always rolled out in the default env")
   p.add_argument("--check", metavar="FILE", help="validate a dataset file for --env, print its metadata, exit")
   return p.parse_args(argv)
 
@@ -150,6 +154,10 @@ def main(argv=None) -> int:
                        f"choices: {', '.join(spec.backends)}")
     if args.eval_episodes is not None and args.eval_episodes < 10:
       raise UsageError(f"--eval-episodes must be >= 10, got {args.eval_episodes}")
+    try:
+      registry.check_mjx_solver(args.mjx_solver, args.backend)
+    except LazyRLError as e:
+      raise UsageError(f"--mjx-solver: {e}") from None
     from lazyrl.data import exploration  # pylint: disable=import-outside-toplevel
 
     if args.check:
@@ -166,9 +174,10 @@ def main(argv=None) -> int:
       raise UsageError(f"env {args.env!r} has no expert recipe; choices: {', '.join(experts.EXPERT_ENVS)}")
     training = args.expert is None
     if not training and (args.train_only or args.expert_out or args.minutes or args.timesteps
-                         or args.num_envs or args.ppo_overrides or args.epoch_steps):
+                         or args.num_envs or args.ppo_overrides or args.epoch_steps
+                         or args.mjx_solver != "brax"):
       raise UsageError("--train-only/--expert-out/--minutes/--timesteps/--num-envs/--ppo-overrides/"
-                       "--epoch-steps only apply when training (without --expert)")
+                       "--epoch-steps/--mjx-solver only apply when training (without --expert)")
     overrides = _ppo_overrides(args) if training else None
     if args.train_only and args.out:
       raise UsageError("--train-only collects no dataset; drop --out")
@@ -197,7 +206,8 @@ def main(argv=None) -> int:
       params, desc = experts.train_expert(
           args.env, seed=args.seed, minutes=args.minutes, num_timesteps=args.timesteps,
           backend=args.backend, overrides=overrides, eval_episodes=args.eval_episodes or 128,
-          epoch_steps=args.epoch_steps, checkpoint_fn=checkpoint, command=command)
+          epoch_steps=args.epoch_steps, checkpoint_fn=checkpoint, command=command,
+          mjx_solver=args.mjx_solver)
       experts.save_expert(expert_out, params, desc)
       ev = desc["evaluation"]
       print(f"expert {args.env}: return {ev['return_mean']:.1f} ± {ev['return_std']:.1f} over "

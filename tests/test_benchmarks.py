@@ -126,3 +126,63 @@ def test_compile_cache_benchmark_rejects_bad_seeds(capsys):
   with pytest.raises(SystemExit) as e:
     compile_cache.main(["--seeds", "0"])
   assert e.value.code == 2 and "--seeds must be >= 1" in capsys.readouterr().err
+
+
+def test_iteration_time_records_an_out_of_memory_seed_count_and_goes_on(monkeypatch, tmp_path, capsys):
+  """A seed count that does not fit the card is a row of the seeds table (``out_of_memory``), not a
+  crash that loses the other seed counts; any other error still propagates."""
+  import jax
+  calls = []
+
+  def fake_bench(config, seeds, exploration, epochs, warmup, devices, with_floor):
+    calls.append((seeds, with_floor))
+    if seeds == 20:
+      raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 9.1GiB.")
+    return {"seeds": seeds, "epoch_s": 1.0, "floor_s": None, "epoch_over_floor": None, "compile_s": 1.0,
+            "peak_memory_bytes": 1, "devices": devices}
+
+  monkeypatch.setattr(iteration_time, "bench", fake_bench)
+  argv = ["--env", "halfcheetah", "--seeds", "1", "20", "5", "--floor-seeds", "5", "--exploration", "random",
+          "--out", str(tmp_path)]
+  assert iteration_time.main(argv) == 0
+  assert calls == [(1, False), (20, False), (5, True)]
+  with open(tmp_path / "iteration_halfcheetah_lamps_20seeds_cpu.json") as f:
+    r = json.load(f)
+  assert r["out_of_memory"] is True and r["epoch_s"] is None and "RESOURCE_EXHAUSTED" in r["error"]
+  assert set(REQUIRED) <= set(r)
+  assert sorted(os.listdir(tmp_path)) == [f"iteration_halfcheetah_lamps_{n}seeds_cpu.json" for n in (1, 20, 5)]
+
+  def broken(*a):
+    raise jax.errors.JaxRuntimeError("INTERNAL: something else")
+  monkeypatch.setattr(iteration_time, "bench", broken)
+  with pytest.raises(jax.errors.JaxRuntimeError, match="INTERNAL"):
+    iteration_time.main(argv)
+
+
+def _iteration_json(path, seeds, epoch_s, commit="c1", **extra):
+  r = {"seeds": seeds, "epoch_s": epoch_s, "floor_s": None, "epoch_over_floor": None, "compile_s": 30.0,
+       "peak_memory_bytes": int(4e9 * seeds), "device": "NVIDIA H100 80GB HBM3", "jax_version": "0",
+       "commit": commit, "date": "2026-12-14", "overrides": []}
+  r.update(extra)
+  with open(path / f"iteration_ant_lamps_{seeds}seeds_h100.json", "w") as f:
+    json.dump(r, f)
+
+
+def test_seeds_scaling_table_ratios_out_of_memory_and_commits(tmp_path, capsys):
+  import seeds_scaling
+  _iteration_json(tmp_path, 1, 10.0)
+  _iteration_json(tmp_path, 5, 20.0, floor_s=16.0, epoch_over_floor=1.25)
+  _iteration_json(tmp_path, 20, None, out_of_memory=True, peak_memory_bytes=None)
+  _iteration_json(tmp_path, 2, 11.0, commit="old", date="2026-12-01")
+  assert seeds_scaling.main(["--env", "ant", "--device", "h100", "--results", str(tmp_path)]) == 0
+  md = (tmp_path / "seeds_ant_lamps_h100.md").read_text()
+  rows = [l for l in md.splitlines() if l.startswith("| ") and l[2].isdigit()]
+  assert [r.split("|")[1].strip() for r in rows] == ["1", "5", "20"]  # the other commit's 2 seeds left out
+  assert "| 5 | 20.00 | 2.00 (target ≤ 1.5: missed by 1.33×) | 4.00 | 16.00 | 1.25 | 30.0 | 20.0 GB |" in md
+  assert "| 20 | out of memory |" in md and "iteration_ant_lamps_2seeds_h100.json (old)" in md
+  assert (tmp_path / "seeds_ant_lamps_h100.png").stat().st_size > 0
+  capsys.readouterr()
+  (tmp_path / "iteration_ant_lamps_3seeds_h100.json").write_text("{not json")
+  assert seeds_scaling.main(["--env", "ant", "--device", "h100", "--results", str(tmp_path)]) == 2
+  err = capsys.readouterr().err
+  assert "not valid JSON" in err and len(err.strip().splitlines()) == 1

@@ -196,6 +196,9 @@ def _run(cli, capsys, *argv):
     (["--env", "ant", "--expert", "shipped"], "--out FILE is required"),
     (["--env", "ant", "--expert", "shipped", "--minutes", "3", "--out", "x.npz"], "only apply when training"),
     (["--env", "ant", "--eval-episodes", "3", "--out", "x.npz"], ">= 10"),
+    (["--env", "hopper", "--mjx-solver", "newton", "--train-only"], "mjx_solver 'newton' is invalid; valid choices: brax, fast"),
+    (["--env", "hopper", "--mjx-solver", "fast", "--backend", "generalized", "--train-only"], "needs backend 'mjx'"),
+    (["--env", "hopper", "--expert", "shipped", "--mjx-solver", "fast", "--out", "x.npz"], "only apply when training"),
     (["--env", "ant", "--ppo-overrides", "{bad", "--train-only"], "not valid JSON"),
     (["--env", "ant", "--ppo-overrides", '{"bogus": 1}', "--train-only"], "unknown or fixed"),
     (["--out", "x.npz"], "required"),
@@ -263,3 +266,21 @@ def test_compilation_cache_is_enabled_in_the_chosen_directory(setting, tmp_path)
   before = jax.config.jax_compilation_cache_dir
   if before:  # conftest's test cache (LAZYRL_TEST_JAX_CACHE="" turns it off)
     assert enable_compilation_cache(tmp_path / "other") == before  # an existing cache is kept
+
+
+@pytest.mark.parametrize("solver", ["brax", "fast"])
+def test_train_expert_builds_its_env_with_the_solver(monkeypatch, solver):
+  """train_expert trains in ``registry.make_env(env, backend, mjx_solver)``: the solver reaches it."""
+  seen = []
+
+  class Stop(Exception):
+    pass
+
+  def fake_make_env(name, backend="mjx", mjx_solver="brax"):
+    seen.append((name, backend, mjx_solver))
+    raise Stop
+
+  monkeypatch.setattr(experts.registry, "make_env", fake_make_env)
+  with pytest.raises(Stop):
+    experts.train_expert("hopper", num_timesteps=10, mjx_solver=solver)
+  assert seen == [("hopper", "mjx", solver)]

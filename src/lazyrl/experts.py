@@ -620,7 +620,7 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
                  overrides: Mapping[str, Any] | None = None, eval_episodes: int = 128,
                  epoch_steps: int | None = None,
                  checkpoint_fn: Callable[[tuple, dict], None] | None = None,
-                 command: str = "") -> tuple[tuple[Any, Any], dict[str, Any]]:
+                 command: str = "", mjx_solver: str = "brax") -> tuple[tuple[Any, Any], dict[str, Any]]:
   """Trains an expert for ``env`` with ``brax.training.agents.ppo.train``.
 
   Training stops after ``num_timesteps`` env steps or, if ``minutes`` is given, at the first
@@ -629,6 +629,11 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   evaluated policy is kept (``training.steps``/``minutes`` are its own, ``training.history`` lists
   every evaluation) and ``checkpoint_fn(params, description)`` is called whenever it improves, so
   an interrupted run still leaves its best policy.
+
+  ``mjx_solver`` is the training env's constraint-solver setting (``Config.mjx_solver``:
+  ``"fast"`` trains 4-9x faster on halfcheetah/hopper/walker2d, see ``registry.MJX_SOLVERS``);
+  the description records it. Datasets are always rolled out in the default env, so an expert
+  trained with ``"fast"`` should be re-evaluated there (``benchmarks/expert_returns.py``).
 
   Returns ``(params, description)``: ``params = (normalizer, policy_params)`` and the JSON
   description for :func:`save_expert` (network, evaluation, training record).
@@ -646,7 +651,7 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   per_iter = hp["batch_size"] * hp["unroll_length"] * hp["num_minibatches"] * hp["action_repeat"]
   epoch_steps = int(epoch_steps or 5 * per_iter)
   hp["num_evals"] = max(2, math.ceil(hp["num_timesteps"] / epoch_steps) + 1)
-  environment = registry.make_env(env, backend)
+  environment = registry.make_env(env, backend, mjx_solver)
   net = dict(DEFAULT_NETWORK)
   net["normalize_observations"] = bool(hp["normalize_observations"])
   base_desc = dict(env=env, algo="ppo", backend=backend, network=net)
@@ -659,13 +664,13 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
     ev = dict(return_mean=float(metrics["eval/episode_reward"]),
               return_std=float(metrics.get("eval/episode_reward_std", float("nan"))),
               episodes=int(eval_episodes), deterministic=True, evaluator="brax.training.acting.Evaluator",
-              backend=backend, device=device_name(), step=int(step))
+              backend=backend, mjx_solver=mjx_solver, device=device_name(), step=int(step))
     train = dict(trainer="brax.training.agents.ppo.train", seed=int(seed),
                  steps=int(step), minutes=round((now - t0) / 60.0, 2), device=device_name(),
                  hyperparameters=hp, command=command, jax_version=jax.__version__,
                  brax_version=_brax_version(),
                  date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                 budget_minutes=minutes, history=st["history"])
+                 budget_minutes=minutes, mjx_solver=mjx_solver, history=st["history"])
     return dict(base_desc, evaluation=ev, training=train)
 
   def policy_params_fn(step, make_policy, params):
