@@ -6,7 +6,7 @@ A run's ``curve.png`` also gets a panel of the three PDAM terms (paper Lemma 4.1
 from __future__ import annotations
 
 import io
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import matplotlib
 
@@ -59,6 +59,29 @@ def plot_curves(path: str, rows: Sequence[dict], title: str,
     ax.legend(loc="best", fontsize=8)
   n_seeds = len({r["seed"] for r in rows})
   fig.suptitle(f"{title} (mean ± s.e. over {n_seeds} seed{'s' if n_seeds != 1 else ''})", fontsize=10)
+  fig.tight_layout()
+  buf = io.BytesIO()
+  fig.savefig(buf, format="png", dpi=110)
+  plt.close(fig)
+  atomic_write_bytes(path, buf.getvalue())
+
+
+def plot_runs(path: str, runs: Mapping[str, Sequence[dict]], metrics: Sequence[str], title: str) -> None:
+  """Several runs on shared axes (PNG, atomically): one panel per metric, a line per run
+  (mean ± s.e. over that run's seeds against its logged real env steps)."""
+  fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
+  for ax, metric in zip(axes[0], metrics):
+    for label, rows in runs.items():
+      x, m, se = curve_arrays(rows, metric)
+      if len(x):
+        n = len({r["seed"] for r in rows})
+        ax.plot(x, m, lw=1.8, marker="o", ms=3, label=f"{label} ({n} seeds)")
+        ax.fill_between(x, m - se, m + se, alpha=0.2)
+    ax.set_xlabel("real environment steps (as logged)")
+    ax.set_ylabel(metric.replace("_", " "))
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+  fig.suptitle(f"{title} (mean ± s.e. over seeds)", fontsize=10)
   fig.tight_layout()
   buf = io.BytesIO()
   fig.savefig(buf, format="png", dpi=110)
