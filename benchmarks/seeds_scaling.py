@@ -79,6 +79,7 @@ def table(rows: list[dict]) -> str:
 
 def plot(path: str, rows: list[dict], title: str) -> None:
   import matplotlib
+  import matplotlib.ticker
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
   ok = [r for r in rows if r.get("epoch_s")]
@@ -96,8 +97,9 @@ def plot(path: str, rows: list[dict], title: str) -> None:
     if r.get("out_of_memory"):
       a.axvline(r["seeds"], color="black", lw=0.8, ls="--")
       a.text(r["seeds"], a.get_ylim()[1] * 0.9, " out of memory", rotation=90, va="top", fontsize=8)
-  a.set(xlabel="seeds (vmapped)", ylabel="seconds per epoch", xscale="log", yscale="log", title=title)
+  a.set(xlabel="seeds (vmapped)", ylabel="seconds per epoch", xscale="log", title=title)
   a.set_xticks(s, [str(x) for x in s])
+  a.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
   a.legend(fontsize=7)
   mem = [r for r in ok if r.get("peak_memory_bytes")]
   b.plot([r["seeds"] for r in mem], [r["peak_memory_bytes"] / 1e9 for r in mem], "o-")
