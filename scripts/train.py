@@ -5,15 +5,21 @@
     python scripts/train.py --env hopper --algo mbpo-sysid --seeds 3 --epochs 20 --out runs/h
     python scripts/train.py --resume runs/h
     python scripts/train.py --env halfcheetah --set sac_hidden_size=256 --set patience=3
+    python scripts/train.py --env hopper --algo lamps lamps-mm mbpo-sysid --budget-minutes 50 --out runs/cmp
 
 Writes ``config.json``, ``metrics.csv`` (a row per seed per epoch), ``curve.png`` and orbax
-checkpoints into ``--out``. Bad flags: one line on stderr, exit code 2.
+checkpoints into ``--out``. Several ``--algo`` values train in one process, epochs in turn
+(``lazyrl.runner.train_interleaved``: same epochs for every run, imports and dataset paid once),
+each into ``--out/ENV-ALGO``; ``--resume`` of that parent folder continues them all.
+``--budget-minutes`` stops before an epoch (a round) that would overrun it. Bad flags: one line on
+stderr, exit code 2.
 """
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+import time
 
 
 class _Parser(argparse.ArgumentParser):
@@ -35,12 +41,26 @@ def _int_at_least(name, low):
   return parse
 
 
+def _positive_float(name):
+  """argparse type: a finite number > 0; the error names the flag."""
+  def parse(text):
+    try:
+      v = float(text)
+    except ValueError:
+      raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+    if not v > 0 or v == float("inf"):
+      raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text!r}")
+    return v
+  return parse
+
+
 def build_parser():
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import BACKENDS, env_names
   p = _Parser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--env", choices=env_names(), help="environment")
-  p.add_argument("--algo", choices=ALGOS, default="lamps", help="algorithm (default: lamps)")
+  p.add_argument("--algo", choices=ALGOS, nargs="+", default=["lamps"],
+                 help="algorithm (default: lamps); several train interleaved in one process")
   p.add_argument("--seeds", type=_int_at_least("--seeds", 1), default=5, help="number of seeds (default 5)")
   p.add_argument("--seed", type=_int_at_least("--seed", 0), default=0, help="first seed; seeds are SEED..SEED+N-1")
   p.add_argument("--devices", type=_int_at_least("--devices", 1),
@@ -54,6 +74,9 @@ def build_parser():
   p.add_argument("--overwrite", action="store_true", help="replace a different run in --out")
   p.add_argument("--checkpoint-every", type=_int_at_least("--checkpoint-every", 1), default=1,
                  help="checkpoint every N epochs (default 1)")
+  p.add_argument("--budget-minutes", type=_positive_float("--budget-minutes"),
+                 help="stop before an epoch (a round of every run) that would end more than this many "
+                      "minutes after train.py started, judged by the previous one")
   p.add_argument("--no-progress", action="store_true", help="no progress bar")
   p.add_argument("--compile-cache", metavar="DIR",
                  help="JAX's persistent compilation cache (default $LAZYRL_COMPILE_CACHE or "
@@ -75,6 +98,7 @@ def _expert_size_from_dataset(cfg, config, overrides, exploration):
 
 
 def main(argv=None) -> int:
+  t_start = time.perf_counter()
   parser = build_parser()
   args = parser.parse_args(argv)
   from lazyrl import config as cfg
@@ -90,35 +114,56 @@ def main(argv=None) -> int:
         raise LazyRLError(f"--compile-cache {args.compile_cache!r} exists and is not a directory")
     enable_compilation_cache(args.compile_cache)
     if args.resume:
-      record = runner.read_run(args.resume)
-      config = record["config_obj"]
-      seeds = record["seeds"]
-      if args.env and args.env != config.env:
-        raise LazyRLError(f"--env {args.env} conflicts with the run in {args.resume} (env {config.env})")
+      dirs = runner.run_dirs(args.resume)
+      records = [runner.read_run(d) for d in dirs]
+      configs = [r["config_obj"] for r in records]
+      seeds = records[0]["seeds"]
+      envs = {c.env for c in configs}
+      if len(envs) > 1 or any(r["seeds"] != seeds for r in records):
+        raise LazyRLError(f"the runs in {args.resume} differ in env or seeds; resume them one by one")
+      if args.env and args.env not in envs:
+        raise LazyRLError(f"--env {args.env} conflicts with the run in {args.resume} (env {configs[0].env})")
       out = args.resume
     else:
       if not args.env:
         parser.error("--env is required (or --resume DIR)")
+      if len(set(args.algo)) != len(args.algo):
+        raise LazyRLError(f"--algo lists an algorithm twice: {' '.join(args.algo)}")
       overrides = dict(cfg.parse_override(s) for s in args.set)
       if args.backend:
         overrides["backend"] = args.backend
-      config = cfg.make_config(args.env, args.algo, **overrides)
+      configs = [cfg.make_config(args.env, algo, **overrides) for algo in args.algo]
       seeds = list(range(args.seed, args.seed + args.seeds))
-      out = args.out or runner.default_out_dir(config)
+      if len(configs) == 1:
+        out = args.out or runner.default_out_dir(configs[0])
+        dirs = [out]
+      else:
+        out = args.out or os.path.join("runs", f"{args.env}-{'-'.join(args.algo)}-{time.strftime('%Y%m%d-%H%M%S')}")
+        dirs = [os.path.join(out, f"{args.env}-{algo}") for algo in args.algo]
       if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise LazyRLError(f"--out {args.out!r} exists and is not a directory")
     devices = sharding.device_count(args.devices, len(seeds))
     exploration = None
-    if config.uses_exploration:
-      exploration = load_exploration(args.exploration or config.env, env=config.env)
+    if any(c.uses_exploration for c in configs):
+      exploration = load_exploration(args.exploration or configs[0].env, env=configs[0].env)
       if not args.resume and "expert_size" not in overrides:
-        config = _expert_size_from_dataset(cfg, config, overrides, exploration)
-    epochs = args.epochs or config.num_epochs
-    print(f"lazyrl: {config.algo} on {config.env} ({config.backend}), seeds {seeds[0]}..{seeds[-1]}, "
-          f"{epochs} epochs on {devices} device{'s' if devices > 1 else ''} -> {out}", file=sys.stderr)
-    runner.train(config, seeds, exploration, out, epochs=epochs, resume=bool(args.resume),
-                 overwrite=args.overwrite, progress=not args.no_progress,
-                 checkpoint_every=args.checkpoint_every, devices=devices)
+        configs = [_expert_size_from_dataset(cfg, c, overrides, exploration) if c.uses_exploration else c
+                   for c in configs]
+    epochs = args.epochs or max(c.num_epochs for c in configs)
+    print(f"lazyrl: {', '.join(c.algo for c in configs)} on {configs[0].env} ({configs[0].backend}), "
+          f"seeds {seeds[0]}..{seeds[-1]}, {epochs} epochs on {devices} device{'s' if devices > 1 else ''} "
+          f"-> {out}", file=sys.stderr)
+    # the budget counts from train.py's start (imports, dataset and init included)
+    budget_s = None if args.budget_minutes is None else 60.0 * args.budget_minutes - (time.perf_counter() - t_start)
+    if len(configs) == 1:
+      runner.train(configs[0], seeds, exploration, out, epochs=epochs, resume=bool(args.resume),
+                   overwrite=args.overwrite, progress=not args.no_progress,
+                   checkpoint_every=args.checkpoint_every, devices=devices, budget_s=budget_s)
+    else:
+      runs = [runner.Run(c, seeds, exploration if c.uses_exploration else None, d, resume=bool(args.resume),
+                         overwrite=args.overwrite, devices=devices) for c, d in zip(configs, dirs)]
+      runner.train_interleaved(runs, epochs, progress=not args.no_progress,
+                               checkpoint_every=args.checkpoint_every, budget_s=budget_s)
   except LazyRLError as e:
     print(f"train.py: error: {e}", file=sys.stderr)
     return 2
@@ -128,7 +173,11 @@ def main(argv=None) -> int:
   except KeyboardInterrupt:
     print("train.py: interrupted; resume with --resume", file=sys.stderr)
     return 130
-  print(f"done: {os.path.join(out, 'metrics.csv')}", file=sys.stderr)
+  if len(configs) == 1:
+    print(f"done: {os.path.join(out, 'metrics.csv')}", file=sys.stderr)
+  else:
+    print(f"done: {out}/*/metrics.csv; compare: python scripts/compare_runs.py {out}/* --out {out}",
+          file=sys.stderr)
   return 0
 
 

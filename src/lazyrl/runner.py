@@ -80,6 +80,19 @@ def read_run(out_dir: str) -> dict:
   return record
 
 
+def run_dirs(path: str) -> list[str]:
+  """``[path]`` for a run directory; for a folder of runs (``train.py --algo A B``), its runs."""
+  if not os.path.isdir(path):
+    raise LazyRLError(f"run directory {path!r} does not exist")
+  if os.path.exists(os.path.join(path, RUN_FILE)):
+    return [path]
+  subs = sorted(os.path.join(path, d) for d in os.listdir(path)
+                if os.path.isfile(os.path.join(path, d, RUN_FILE)))
+  if not subs:
+    raise LazyRLError(f"{path!r} is not a lazyrl run directory (no {RUN_FILE}) and holds no run folders")
+  return subs
+
+
 def prepare_dir(out_dir: str, record: dict, overwrite: bool) -> None:
   """Creates the run directory, refusing one that holds a different run unless ``overwrite``."""
   path = os.path.join(out_dir, RUN_FILE)
@@ -129,72 +142,146 @@ def check_finite(metrics: dict[str, np.ndarray], seeds: Sequence[int], epoch: in
   raise NumericalFault(f"non-finite values (NaN/inf) in {where} at epoch {epoch}: {what}")
 
 
+class Run:
+  """One run directory being trained: its config, seeds, states, rows and next epoch.
+
+  Made ready to step by the constructor (a fresh run directory and initial states, or, with
+  ``resume=True``, the latest complete checkpoint of ``out_dir``); :meth:`step` trains one epoch
+  and writes ``metrics.csv``, ``curve.png`` and, every ``checkpoint_every`` epochs, a checkpoint.
+  """
+
+  def __init__(self, config: Config, seeds: Sequence[int], exploration: Exploration | None, out_dir: str,
+               resume: bool = False, overwrite: bool = False, devices: int | None = None):
+    self.config, self.seeds, self.out_dir = config, list(seeds), out_dir
+    self.record = _run_record(config, seeds, exploration)
+    self.ckpt_dir = os.path.join(out_dir, "checkpoints")
+    init_states = make_init(config)
+    self.mesh = sharding.seed_mesh(devices, len(seeds))
+    keys = sharding.shard_seeds(seed_keys(seeds), self.mesh)
+    self.rows: list[dict] = []
+    self.epoch = 0
+    if resume:
+      old = read_run(out_dir)
+      if old["config"] != self.record["config"] or old["seeds"] != self.record["seeds"]:
+        raise CheckpointError(f"{out_dir!r} holds a run of another config or other seeds")
+      like = sharding.abstract_on(jax.eval_shape(init_states, keys, exploration), self.mesh)
+      if checkpoint.latest_epoch(self.ckpt_dir) is None:
+        states = init_states(keys, exploration)
+      else:
+        states, meta = checkpoint.restore(self.ckpt_dir, like,
+                                          expect={"config": self.record["config"], "seeds": self.record["seeds"]})
+        self.epoch = int(meta["epoch"])
+        self.rows = meta["rows"]
+    else:
+      prepare_dir(out_dir, self.record, overwrite)
+      states = init_states(keys, exploration)
+    self.states = sharding.shard_seeds(states, self.mesh)
+    self.epoch_fn = make_epoch(config, self.mesh)
+    self.title = f"{config.algo} on {config.env}"
+
+  def precompile(self) -> float:
+    """Compiles the epoch ahead of time (``lower().compile()``) and uses it; the seconds it took."""
+    t0 = time.perf_counter()
+    if self.mesh is None:
+      compiled = epoch_seeds.lower(self.config, self.states).compile()
+    else:
+      compiled = sharding.epoch_on_mesh.lower(self.config, self.mesh, self.states).compile()
+    self.epoch_fn = compiled
+    return time.perf_counter() - t0
+
+  def step(self, epochs: int, checkpoint_every: int = 1) -> dict[str, np.ndarray]:
+    """Trains epoch ``self.epoch`` of every seed and writes the run's files; the epoch's metrics."""
+    epoch = self.epoch
+    t0 = time.perf_counter()
+    self.states, metrics = self.epoch_fn(self.states)
+    metrics = jax.device_get(metrics)
+    check_finite(metrics, self.seeds, epoch)
+    new_rows = runlog.rows_from_metrics(metrics, self.seeds, epoch)
+    for r in new_rows:
+      r["wall_s"] = time.perf_counter() - t0
+    self.rows.extend(new_rows)
+    try:
+      if (epoch + 1) % checkpoint_every == 0 or epoch + 1 == epochs:  # first: a failed write changes no file
+        checkpoint.save(self.ckpt_dir, epoch + 1, self.states,
+                        {"rows": self.rows, "seeds": self.seeds, "config": self.record["config"]})
+      runlog.write_csv(os.path.join(self.out_dir, "metrics.csv"), self.rows)
+      panels = ("eval_return", "success_rate") if "success_rate" in metrics else ("eval_return",)
+      if plotting.PDAM_PANEL[0] in metrics:
+        panels += (plotting.PDAM_PANEL,)
+      plotting.plot_curves(os.path.join(self.out_dir, "curve.png"), self.rows, self.title, panels)
+    except OSError as e:  # metrics.csv / curve.png (checkpoint writes raise CheckpointError)
+      raise LazyRLError(f"could not write to {self.out_dir}: {e.strerror or e}") from None
+    self.epoch = epoch + 1
+    return metrics
+
+
 def train(config: Config, seeds: Sequence[int], exploration: Exploration | None, out_dir: str,
           epochs: int | None = None, resume: bool = False, overwrite: bool = False,
-          progress: bool = True, checkpoint_every: int = 1, devices: int | None = None) -> list[dict]:
+          progress: bool = True, checkpoint_every: int = 1, devices: int | None = None,
+          budget_s: float | None = None) -> list[dict]:
   """Trains ``config`` for every seed in one program; returns the metrics rows.
 
   With ``resume=True`` the run in ``out_dir`` continues from its latest complete checkpoint and
   gives the same metrics as an uninterrupted run. ``devices`` (default: all local devices, which
   must divide the number of seeds) spreads the seeds over a 1-D mesh (:mod:`lazyrl.sharding`).
+  ``budget_s``: see :func:`train_interleaved`.
   """
   epochs = config.num_epochs if epochs is None else epochs
-  record = _run_record(config, seeds, exploration)
-  ckpt_dir = os.path.join(out_dir, "checkpoints")
-  init_states = make_init(config)
-  mesh = sharding.seed_mesh(devices, len(seeds))
-  keys = sharding.shard_seeds(seed_keys(seeds), mesh)
-  rows: list[dict] = []
-  start = 0
-  if resume:
-    old = read_run(out_dir)
-    if old["config"] != record["config"] or old["seeds"] != record["seeds"]:
-      raise CheckpointError(f"{out_dir!r} holds a run of another config or other seeds")
-    like = sharding.abstract_on(jax.eval_shape(init_states, keys, exploration), mesh)
-    if checkpoint.latest_epoch(ckpt_dir) is None:
-      states = init_states(keys, exploration)
-    else:
-      states, meta = checkpoint.restore(ckpt_dir, like,
-                                        expect={"config": record["config"], "seeds": record["seeds"]})
-      start = int(meta["epoch"])
-      rows = meta["rows"]
-  else:
-    prepare_dir(out_dir, record, overwrite)
-    states = init_states(keys, exploration)
-  states = sharding.shard_seeds(states, mesh)
-  epoch_fn = make_epoch(config, mesh)
-  title = f"{config.algo} on {config.env}"
+  run = Run(config, seeds, exploration, out_dir, resume=resume, overwrite=overwrite, devices=devices)
+  train_interleaved([run], epochs, progress=progress, checkpoint_every=checkpoint_every,
+                    budget_s=budget_s, precompile=False)
+  return run.rows
+
+
+def train_interleaved(runs: Sequence[Run], epochs: int, progress: bool = True, checkpoint_every: int = 1,
+                      budget_s: float | None = None, precompile: bool = True) -> bool:
+  """Trains several runs in one process, epoch by epoch in turn (round robin), until ``epochs``.
+
+  The runs stay in lockstep (a round steps every run at the lowest epoch), so a comparison stopped
+  at any point has the same number of epochs for every run, and one process pays the imports
+  and the datasets once, where separate processes sharing a GPU are time-sliced. With
+  ``precompile`` the epochs are compiled first, in parallel threads (XLA's compiler releases the
+  GIL). ``budget_s`` (seconds from the call) stops before a round that would overrun it, judged by
+  the previous round's wall time. Returns True when every run reached ``epochs``.
+  """
+  t_start = time.perf_counter()
+  if precompile and runs:
+    from concurrent.futures import ThreadPoolExecutor  # pylint: disable=import-outside-toplevel
+    with ThreadPoolExecutor(max_workers=len(runs)) as pool:
+      secs = list(pool.map(lambda r: r.precompile(), runs))
+    print("lazyrl: compiled " + ", ".join(f"{r.title} ({s:.0f} s)" for r, s in zip(runs, secs))
+          + f" in {time.perf_counter() - t_start:.0f} s", file=sys.stderr, flush=True)
   bar = None
   if progress:
     from tqdm.auto import tqdm  # pylint: disable=import-outside-toplevel
-    bar = tqdm(total=epochs, initial=start, desc=title, unit="epoch", file=sys.stderr, dynamic_ncols=True)
+    total = sum(max(epochs, r.epoch) for r in runs)
+    bar = tqdm(total=total, initial=sum(r.epoch for r in runs), unit="epoch", file=sys.stderr,
+               dynamic_ncols=True, desc=runs[0].title if len(runs) == 1 else f"{len(runs)} runs")
+  last_round = None
   try:
-    for epoch in range(start, epochs):
+    while True:
+      todo = [r for r in runs if r.epoch < epochs]
+      if not todo:
+        return True
+      low = min(r.epoch for r in todo)
+      if budget_s is not None and last_round is not None and \
+          time.perf_counter() - t_start + last_round > budget_s:
+        print(f"lazyrl: stopping at epoch {low} of {epochs}: another round ({last_round:.0f} s) would "
+              f"overrun the {budget_s:.0f} s budget", file=sys.stderr, flush=True)
+        return False
       t0 = time.perf_counter()
-      states, metrics = epoch_fn(states)
-      metrics = jax.device_get(metrics)
-      check_finite(metrics, seeds, epoch)
-      new_rows = runlog.rows_from_metrics(metrics, seeds, epoch)
-      for r in new_rows:
-        r["wall_s"] = time.perf_counter() - t0
-      rows.extend(new_rows)
-      if (epoch + 1) % checkpoint_every == 0 or epoch + 1 == epochs:  # first: a failed write changes no file
-        checkpoint.save(ckpt_dir, epoch + 1, states,
-                        {"rows": rows, "seeds": list(seeds), "config": record["config"]})
-      runlog.write_csv(os.path.join(out_dir, "metrics.csv"), rows)
-      panels = ("eval_return", "success_rate") if "success_rate" in metrics else ("eval_return",)
-      if plotting.PDAM_PANEL[0] in metrics:
-        panels += (plotting.PDAM_PANEL,)
-      plotting.plot_curves(os.path.join(out_dir, "curve.png"), rows, title, panels)
-      if bar is not None:
-        bar.set_postfix(runlog.progress_text(metrics))
-        bar.update(1)
-  except OSError as e:  # metrics.csv / curve.png (checkpoint writes raise CheckpointError)
-    raise LazyRLError(f"could not write to {out_dir}: {e.strerror or e}") from None
+      for run in todo:
+        if run.epoch != low:
+          continue
+        metrics = run.step(epochs, checkpoint_every)
+        if bar is not None:
+          post = runlog.progress_text(metrics)
+          bar.set_postfix(post if len(runs) == 1 else {"run": run.config.algo, **post})
+          bar.update(1)
+      last_round = time.perf_counter() - t0
   finally:
     if bar is not None:
       bar.close()
-  return rows
 
 
 def final_state(config: Config, seeds: Sequence[int], exploration: Exploration | None, out_dir: str):

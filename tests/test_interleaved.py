@@ -1,0 +1,82 @@
+"""Several runs in one process (``runner.train_interleaved``, ``train.py --algo A B``): the same
+numbers as separate runs, lockstep epochs, the budget stop, resume of the parent folder."""
+import importlib.util
+import json
+import os
+
+import pytest
+
+import lazyrl
+from lazyrl import logging as lzlog
+from lazyrl import runner
+
+from engine_helpers import TINY, exploration, random_arrays, tiny_config
+
+SEEDS = [0, 1]
+ALGOS = ("lamps", "mbpo-sysid")
+drop = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+
+_spec = importlib.util.spec_from_file_location("train_script", os.path.join(os.path.dirname(__file__), "..", "scripts", "train.py"))
+train_script = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(train_script)
+
+
+@pytest.fixture(scope="module")
+def separate(tmp_path_factory):
+  """Each algorithm trained alone for 2 epochs with ``runner.train`` (the reference)."""
+  out = tmp_path_factory.mktemp("separate")
+  ex = exploration("halfcheetah")
+  return {a: runner.train(tiny_config("halfcheetah", a), SEEDS, ex, str(out / a), epochs=2, progress=False)
+          for a in ALGOS}
+
+
+def test_interleaved_equals_separate_runs(separate, tmp_path):
+  ex = exploration("halfcheetah")
+  runs = [runner.Run(tiny_config("halfcheetah", a), SEEDS, ex, str(tmp_path / a)) for a in ALGOS]
+  assert runner.train_interleaved(runs, 2, progress=False) is True  # precompiled, in threads
+  for a, run in zip(ALGOS, runs):
+    assert run.epoch == 2
+    assert drop(run.rows) == drop(separate[a])  # bitwise on CPU: the AOT-compiled epoch is the same program
+    assert drop(lzlog.read_csv(str(tmp_path / a / "metrics.csv"))) == drop(separate[a])
+
+
+def test_budget_stops_every_run_at_the_same_epoch_and_resume_continues(separate, tmp_path):
+  ex = exploration("halfcheetah")
+  runs = [runner.Run(tiny_config("halfcheetah", a), SEEDS, ex, str(tmp_path / a)) for a in ALGOS]
+  assert runner.train_interleaved(runs, 2, progress=False, budget_s=1e-9) is False  # one round, then stop
+  assert [r.epoch for r in runs] == [1, 1]
+  resumed = [runner.Run(tiny_config("halfcheetah", a), SEEDS, ex, str(tmp_path / a), resume=True) for a in ALGOS]
+  assert [r.epoch for r in resumed] == [1, 1]  # checkpoint_every=1: epoch 1 was saved
+  assert runner.train_interleaved(resumed, 2, progress=False) is True
+  for a, run in zip(ALGOS, resumed):
+    assert drop(run.rows) == drop(separate[a])
+
+
+def test_train_py_with_several_algorithms_and_resume_of_the_parent(separate, tmp_path, capsys):
+  ex_file = tmp_path / "hc.npz"
+  lazyrl.save_exploration(ex_file, random_arrays("halfcheetah"), {"env": "halfcheetah", "source": "test"})
+  tiny = [x for k, v in TINY.items() for x in ("--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}")]
+  out = tmp_path / "cmp"
+  argv = ["--env", "halfcheetah", "--algo", *ALGOS, "--seeds", "2", "--epochs", "1", "--exploration", str(ex_file),
+          "--out", str(out), "--no-progress", "--compile-cache", "off"] + tiny
+  assert train_script.main(argv) == 0
+  assert sorted(os.listdir(out)) == [f"halfcheetah-{a}" for a in ALGOS]
+  assert "compare_runs.py" in capsys.readouterr().err
+  assert train_script.main(["--resume", str(out), "--epochs", "2", "--no-progress", "--compile-cache", "off"]) == 0
+  for a in ALGOS:
+    assert drop(lzlog.read_csv(str(out / f"halfcheetah-{a}" / "metrics.csv"))) == drop(separate[a])
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--env", "hopper", "--algo", "lamps", "lamps"], "--algo lists an algorithm twice"),
+    (["--env", "hopper", "--budget-minutes", "0"], "--budget-minutes must be a finite number > 0"),
+    (["--env", "hopper", "--budget-minutes", "soon"], "--budget-minutes must be a number"),
+])
+def test_bad_flags(argv, needle, capsys):
+  try:
+    code = train_script.main(argv)
+  except SystemExit as e:
+    code = e.code
+  err = capsys.readouterr().err.strip().splitlines()
+  assert code == 2 and len(err) == 1 and needle in err[0], err
+
