@@ -29,25 +29,13 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def _int_at_least(low):
-    def parse(text):
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
-        return value
-
-    return parse
-
-
 def parse_args(argv=None):
+    from lazyrl.cli import int_at_least  # pylint: disable=import-outside-toplevel
     p = _Parser(prog="exact_domains.py", description=__doc__.split("\n\n")[0])
     p.add_argument("domain", choices=DOMAINS, help="which exact domain")
-    p.add_argument("--seeds", type=_int_at_least(1), default=10, help="number of seeds (default 10)")
-    p.add_argument("--first-seed", type=_int_at_least(0), default=0, help="seeds are first..first+n-1")
-    p.add_argument("--iterations", type=_int_at_least(1), default=None,
+    p.add_argument("--seeds", type=int_at_least("--seeds", 1), default=10, help="number of seeds (default 10)")
+    p.add_argument("--first-seed", type=int_at_least("--first-seed", 0), default=0, help="seeds are first..first+n-1")
+    p.add_argument("--iterations", type=int_at_least("--iterations", 1), default=None,
                    help="iterations (default: the paper's, helicopter 20, widetree 100, lds 50)")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument("--correct-rotation", action="store_true",

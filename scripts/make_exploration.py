@@ -59,17 +59,8 @@ def _nonneg_int(s: str) -> int:
   return v
 
 
-def _positive_float(s: str) -> float:
-  try:
-    v = float(s)
-  except ValueError:
-    raise argparse.ArgumentTypeError(f"expected a positive number, got {s!r}") from None
-  if not v > 0 or v == float("inf"):
-    raise argparse.ArgumentTypeError(f"expected a positive number, got {s!r}")
-  return v
-
-
 def parse_args(argv):
+  from lazyrl.cli import positive_float  # pylint: disable=import-outside-toplevel
   p = _Parser(description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, help="env name (halfcheetah, hopper, walker2d, ant, humanoid, pointmaze)")
   p.add_argument("--expert", help="expert folder (or its expert.json) to use instead of training; "
@@ -81,7 +72,7 @@ def parse_args(argv):
   p.add_argument("--overwrite", action="store_true", help="replace an existing --out / --expert-out")
   p.add_argument("--expert-out", help="folder to save a trained expert in (default experts/<env>)")
   p.add_argument("--train-only", action="store_true", help="train and save the expert, collect nothing")
-  p.add_argument("--minutes", type=_positive_float, default=None,
+  p.add_argument("--minutes", type=positive_float("--minutes"), default=None,
                  help="wall-clock training budget (stops at the first evaluation that would overrun it)")
   p.add_argument("--timesteps", type=_positive_int, default=None,
                  help="maximum training env steps (default: the env's PPO preset, 50M)")

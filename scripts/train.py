@@ -28,53 +28,28 @@ class _Parser(argparse.ArgumentParser):
     sys.exit(2)
 
 
-def _int_at_least(name, low):
-  """argparse type: an integer >= ``low``; the error names the flag."""
-  def parse(text):
-    try:
-      v = int(text)
-    except ValueError:
-      raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-    if v < low:
-      raise argparse.ArgumentTypeError(f"{name} must be >= {low}, got {v}")
-    return v
-  return parse
-
-
-def _positive_float(name):
-  """argparse type: a finite number > 0; the error names the flag."""
-  def parse(text):
-    try:
-      v = float(text)
-    except ValueError:
-      raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-    if not v > 0 or v == float("inf"):
-      raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text!r}")
-    return v
-  return parse
-
-
 def build_parser():
+  from lazyrl.cli import int_at_least, positive_float
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import BACKENDS, env_names
   p = _Parser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--env", choices=env_names(), help="environment")
   p.add_argument("--algo", choices=ALGOS, nargs="+", default=["lamps"],
                  help="algorithm (default: lamps); several train interleaved in one process")
-  p.add_argument("--seeds", type=_int_at_least("--seeds", 1), default=5, help="number of seeds (default 5)")
-  p.add_argument("--seed", type=_int_at_least("--seed", 0), default=0, help="first seed; seeds are SEED..SEED+N-1")
-  p.add_argument("--devices", type=_int_at_least("--devices", 1),
+  p.add_argument("--seeds", type=int_at_least("--seeds", 1), default=5, help="number of seeds (default 5)")
+  p.add_argument("--seed", type=int_at_least("--seed", 0), default=0, help="first seed; seeds are SEED..SEED+N-1")
+  p.add_argument("--devices", type=int_at_least("--devices", 1),
                  help="devices to spread the seeds over (default: all local ones); must divide the seeds")
-  p.add_argument("--epochs", type=_int_at_least("--epochs", 1), help="epochs to train (default: the paper's run length)")
+  p.add_argument("--epochs", type=int_at_least("--epochs", 1), help="epochs to train (default: the paper's run length)")
   p.add_argument("--exploration", help="exploration dataset file, or ENV[:SAMPLES] for a shipped default")
   p.add_argument("--out", help="run directory (default runs/ENV-ALGO-TIME)")
   p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its latest checkpoint")
   p.add_argument("--backend", choices=BACKENDS, help="Brax physics backend (default mjx)")
   p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
   p.add_argument("--overwrite", action="store_true", help="replace a different run in --out")
-  p.add_argument("--checkpoint-every", type=_int_at_least("--checkpoint-every", 1), default=1,
+  p.add_argument("--checkpoint-every", type=int_at_least("--checkpoint-every", 1), default=1,
                  help="checkpoint every N epochs (default 1)")
-  p.add_argument("--budget-minutes", type=_positive_float("--budget-minutes"),
+  p.add_argument("--budget-minutes", type=positive_float("--budget-minutes"),
                  help="stop before an epoch (a round of every run) that would end more than this many "
                       "minutes after train.py started, judged by the previous one")
   p.add_argument("--no-progress", action="store_true", help="no progress bar")

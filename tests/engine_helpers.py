@@ -48,3 +48,12 @@ def memory_maps() -> int:
 
 single_init = jax.jit(lazyrl.init, static_argnums=0)
 single_step = jax.jit(lazyrl.lamps_step, static_argnums=0)
+
+
+def run_main(main, argv, capsys) -> tuple[int, list[str]]:
+  """(exit code, stderr lines) of a script's ``main(argv)``, whether it returns or exits."""
+  try:
+    code = main(argv)
+  except SystemExit as e:
+    code = e.code
+  return code, capsys.readouterr().err.strip().splitlines()

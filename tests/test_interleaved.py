@@ -10,7 +10,7 @@ import lazyrl
 from lazyrl import logging as lzlog
 from lazyrl import runner
 
-from engine_helpers import TINY, exploration, random_arrays, tiny_config
+from engine_helpers import TINY, exploration, random_arrays, run_main, tiny_config
 
 SEEDS = [0, 1]
 ALGOS = ("lamps", "mbpo-sysid")
@@ -69,14 +69,10 @@ def test_train_py_with_several_algorithms_and_resume_of_the_parent(separate, tmp
 
 @pytest.mark.parametrize("argv,needle", [
     (["--env", "hopper", "--algo", "lamps", "lamps"], "--algo lists an algorithm twice"),
-    (["--env", "hopper", "--budget-minutes", "0"], "--budget-minutes must be a finite number > 0"),
-    (["--env", "hopper", "--budget-minutes", "soon"], "--budget-minutes must be a number"),
+    (["--env", "hopper", "--budget-minutes", "0"], "--budget-minutes must be a positive number, got '0'"),
+    (["--env", "hopper", "--budget-minutes", "soon"], "--budget-minutes must be a positive number, got 'soon'"),
 ])
 def test_bad_flags(argv, needle, capsys):
-  try:
-    code = train_script.main(argv)
-  except SystemExit as e:
-    code = e.code
-  err = capsys.readouterr().err.strip().splitlines()
+  code, err = run_main(train_script.main, argv, capsys)
   assert code == 2 and len(err) == 1 and needle in err[0], err
 

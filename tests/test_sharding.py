@@ -19,6 +19,8 @@ import pytest
 from lazyrl import sharding
 from lazyrl.errors import LazyRLError
 
+from engine_helpers import run_main
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 _spec = importlib.util.spec_from_file_location("train_script", os.path.join(HERE, "..", "scripts", "train.py"))
 train_script = importlib.util.module_from_spec(_spec)
@@ -93,11 +95,7 @@ def test_device_errors_in_the_subprocess(job):
     (["--env", "pointmaze", "--seeds", "4", "--devices", "2"], "--devices 2 asks for more devices than the 1 available"),
 ])
 def test_bad_devices_flag(argv, needle, capsys):
-  try:
-    code = train_script.main(argv)
-  except SystemExit as e:
-    code = e.code
-  err = capsys.readouterr().err.strip().splitlines()
+  code, err = run_main(train_script.main, argv, capsys)
   assert code == 2 and len(err) == 1 and needle in err[0], err
 
 
