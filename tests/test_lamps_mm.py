@@ -56,12 +56,14 @@ def test_lamps_mm_epochs_ring_and_one_trace():
   """Two epochs (the rollout length and SAC buffer capacity change between them): one trace."""
   cfg = tiny_config(ENV, "lamps-mm", mm_num_values=2, pdam_action_samples=2)
   before = mbrl.TRACE_COUNT["lamps_step"]
-  state = single_init(cfg, jax.random.key(0), exploration(ENV))
+  state = single_init(cfg, jax.random.key(3), exploration(ENV))  # the seed of _run
   assert not bool(state.mm_values.filled.any())
   filled, extra = [], []
   for _ in range(2):
     state, m = single_step(cfg, state)
     m = jax.device_get(m)
+    if not filled:
+      first = {k: np.asarray(v) for k, v in m.items()}
     assert all(np.isfinite(float(v)) for v in m.values()), m
     assert set(diagnostics.METRICS) <= set(m)
     filled.append(np.asarray(state.mm_values.filled).tolist())
@@ -69,6 +71,12 @@ def test_lamps_mm_epochs_ring_and_one_trace():
   assert mbrl.TRACE_COUNT["lamps_step"] - before == 1
   assert filled == [[True, False], [True, True]]
   assert extra[0] == 0.0 and extra[1] > 0  # masked until the first epoch end
+  # so epoch 0 of lamps-mm (any mm_weight) is LAMPS's epoch 0, bitwise: a gap between the two at
+  # epoch 0 of a GPU run is run-to-run noise, not value moment matching
+  _, ref = _run(tiny_config(ENV, "lamps"), 1)
+  for k, v in ref[0].items():
+    if not k.startswith("pdam_"):
+      np.testing.assert_array_equal(first[k], v, err_msg=k)
   # slot epoch % K holds the value function of the latest epoch
   for ring_leaf, leaf in zip(jax.tree.leaves(state.mm_values.actor_params), jax.tree.leaves(state.sac.actor_params)):
     np.testing.assert_array_equal(np.asarray(ring_leaf[1]), np.asarray(leaf))

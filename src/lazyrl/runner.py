@@ -240,8 +240,8 @@ def train_interleaved(runs: Sequence[Run], epochs: int, progress: bool = True, c
   The runs stay in lockstep (a round steps every run at the lowest epoch), so a comparison stopped
   at any point has the same number of epochs for every run, and one process pays the imports
   and the datasets once, where separate processes sharing a GPU are time-sliced. With
-  ``precompile`` the epochs are compiled first, in parallel threads (XLA's compiler releases the
-  GIL). ``budget_s`` (seconds from the call) stops before a round that would overrun it, judged by
+  ``precompile`` the epochs are compiled first, in threads (on an H100 host, six compiles in two
+  such processes took ~250 s, about their serial sum: do not count on the threads). ``budget_s`` (seconds from the call) stops before a round that would overrun it, judged by
   the previous round's wall time. Returns True when every run reached ``epochs``.
   """
   t_start = time.perf_counter()
