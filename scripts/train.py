@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         raise LazyRLError(f"the runs in {args.resume} differ in env or seeds; resume them one by one")
       if args.env and args.env not in envs:
         raise LazyRLError(f"--env {args.env} conflicts with the run in {args.resume} (env {configs[0].env})")
-      out = args.resume
+      out = dirs[0] if len(dirs) == 1 else args.resume
     else:
       if not args.env:
         parser.error("--env is required (or --resume DIR)")

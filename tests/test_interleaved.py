@@ -76,3 +76,28 @@ def test_bad_flags(argv, needle, capsys):
   code, err = run_main(train_script.main, argv, capsys)
   assert code == 2 and len(err) == 1 and needle in err[0], err
 
+
+
+class _FakeRun:
+  """What train_interleaved uses of a Run: epoch, step, title, config.algo."""
+
+  def __init__(self, algo, fail_at=None):
+    self.epoch, self.fail_at, self.order = 0, fail_at, []
+    self.title = f"{algo} on hopper"
+    self.config = type("C", (), {"algo": algo})()
+
+  def step(self, epochs, checkpoint_every):
+    if self.epoch == self.fail_at:
+      raise runner.NumericalFault(f"non-finite values (NaN/inf) in seed 0 at epoch {self.epoch}: model_loss")
+    self.epoch += 1
+    return {}
+
+
+def test_a_fault_names_its_run_and_the_others_keep_their_epochs():
+  a, b = _FakeRun("lamps"), _FakeRun("lamps-mm", fail_at=1)
+  with pytest.raises(runner.NumericalFault, match=r"^lamps-mm on hopper: non-finite values .* at epoch 1"):
+    runner.train_interleaved([a, b], 5, progress=False, precompile=False)
+  assert (a.epoch, b.epoch) == (2, 1)  # lockstep: a finished round 1's epoch before b failed
+  one = _FakeRun("lamps", fail_at=0)
+  with pytest.raises(runner.NumericalFault, match=r"^non-finite"):  # a single run: the message as it was
+    runner.train_interleaved([one], 5, progress=False, precompile=False)

@@ -273,7 +273,12 @@ def train_interleaved(runs: Sequence[Run], epochs: int, progress: bool = True, c
       for run in todo:
         if run.epoch != low:
           continue
-        metrics = run.step(epochs, checkpoint_every)
+        try:
+          metrics = run.step(epochs, checkpoint_every)
+        except NumericalFault as e:
+          if len(runs) == 1:
+            raise
+          raise NumericalFault(f"{run.title}: {e}") from None  # which of the runs
         if bar is not None:
           post = runlog.progress_text(metrics)
           bar.set_postfix(post if len(runs) == 1 else {"run": run.config.algo, **post})
