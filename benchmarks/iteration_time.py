@@ -99,8 +99,7 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: in
   jax.block_until_ready(states)
   init_s = time.perf_counter() - t0
   t0 = time.perf_counter()
-  epoch = runner.epoch_seeds if mesh is None else sharding.epoch_on_mesh
-  compiled = (epoch.lower(config, states) if mesh is None else epoch.lower(config, mesh, states)).compile()
+  compiled = runner.compile_epoch(config, states, mesh)
   compile_s = time.perf_counter() - t0
   times = []
   returns = []
@@ -131,8 +130,10 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: in
 
 def is_out_of_memory(e: BaseException) -> bool:
   """True for XLA's RESOURCE_EXHAUSTED (a seed count whose state or temporaries do not fit)."""
-  return isinstance(e, (jax.errors.JaxRuntimeError, MemoryError)) and (
-      isinstance(e, MemoryError) or "RESOURCE_EXHAUSTED" in str(e) or "out of memory" in str(e).lower())
+  if isinstance(e, MemoryError):
+    return True
+  return isinstance(e, jax.errors.JaxRuntimeError) and (
+      "RESOURCE_EXHAUSTED" in str(e) or "out of memory" in str(e).lower())
 
 
 def main(argv=None) -> int:

@@ -78,9 +78,9 @@ def table(rows: list[dict]) -> str:
 
 
 def plot(path: str, rows: list[dict], title: str) -> None:
+  from lazyrl import plotting  # sets the Agg backend
   import matplotlib
   import matplotlib.ticker
-  matplotlib.use("Agg")
   import matplotlib.pyplot as plt
   ok = [r for r in rows if r.get("epoch_s")]
   fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
@@ -104,11 +104,7 @@ def plot(path: str, rows: list[dict], title: str) -> None:
   mem = [r for r in ok if r.get("peak_memory_bytes")]
   b.plot([r["seeds"] for r in mem], [r["peak_memory_bytes"] / 1e9 for r in mem], "o-")
   b.set(xlabel="seeds (vmapped)", ylabel="peak memory (GB)", title="peak memory")
-  fig.tight_layout()
-  tmp = path + ".tmp.png"
-  fig.savefig(tmp, dpi=110)
-  plt.close(fig)
-  os.replace(tmp, path)
+  plotting.save_figure(fig, path)
 
 
 def main(argv=None) -> int:
@@ -129,6 +125,7 @@ def main(argv=None) -> int:
   except ValueError as e:
     print(f"seeds_scaling.py: error: {e}", file=sys.stderr)
     return 2
+  from lazyrl.logging import atomic_write_bytes
   rows, left = same_commit(rows, args.commit)
   if not rows:
     print(f"seeds_scaling.py: error: no iteration_{args.env}_{args.algo}_*seeds_{args.device}"
@@ -144,9 +141,7 @@ def main(argv=None) -> int:
   out = args.out or args.results
   os.makedirs(out, exist_ok=True)
   base = os.path.join(out, f"seeds_{args.env}_{args.algo}_{args.device}{'_' + args.tag if args.tag else ''}")
-  with open(base + ".md.tmp", "w") as f:
-    f.write(text)
-  os.replace(base + ".md.tmp", base + ".md")
+  atomic_write_bytes(base + ".md", text.encode())
   plot(base + ".png", rows, f"{args.env} {args.algo}, {r0.get('device')}")
   print(text)
   print(f"wrote {base}.md and {base}.png")

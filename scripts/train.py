@@ -109,12 +109,8 @@ def main(argv=None) -> int:
         overrides["backend"] = args.backend
       configs = [cfg.make_config(args.env, algo, **overrides) for algo in args.algo]
       seeds = list(range(args.seed, args.seed + args.seeds))
-      if len(configs) == 1:
-        out = args.out or runner.default_out_dir(configs[0])
-        dirs = [out]
-      else:
-        out = args.out or os.path.join("runs", f"{args.env}-{'-'.join(args.algo)}-{time.strftime('%Y%m%d-%H%M%S')}")
-        dirs = [os.path.join(out, f"{args.env}-{algo}") for algo in args.algo]
+      out = args.out or runner.default_out_dir(*configs)
+      dirs = [out] if len(configs) == 1 else [os.path.join(out, f"{args.env}-{algo}") for algo in args.algo]
       if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise LazyRLError(f"--out {args.out!r} exists and is not a directory")
     devices = sharding.device_count(args.devices, len(seeds))
@@ -130,15 +126,10 @@ def main(argv=None) -> int:
           f"-> {out}", file=sys.stderr)
     # the budget counts from train.py's start (imports, dataset and init included)
     budget_s = None if args.budget_minutes is None else 60.0 * args.budget_minutes - (time.perf_counter() - t_start)
-    if len(configs) == 1:
-      runner.train(configs[0], seeds, exploration, out, epochs=epochs, resume=bool(args.resume),
-                   overwrite=args.overwrite, progress=not args.no_progress,
-                   checkpoint_every=args.checkpoint_every, devices=devices, budget_s=budget_s)
-    else:
-      runs = [runner.Run(c, seeds, exploration if c.uses_exploration else None, d, resume=bool(args.resume),
-                         overwrite=args.overwrite, devices=devices) for c, d in zip(configs, dirs)]
-      runner.train_interleaved(runs, epochs, progress=not args.no_progress,
-                               checkpoint_every=args.checkpoint_every, budget_s=budget_s)
+    runs = [runner.Run(c, seeds, exploration if c.uses_exploration else None, d, resume=bool(args.resume),
+                       overwrite=args.overwrite, devices=devices) for c, d in zip(configs, dirs)]
+    runner.train_interleaved(runs, epochs, progress=not args.no_progress, checkpoint_every=args.checkpoint_every,
+                             budget_s=budget_s, precompile=len(runs) > 1)
   except LazyRLError as e:
     print(f"train.py: error: {e}", file=sys.stderr)
     return 2

@@ -20,7 +20,7 @@ from lazyrl.logging import atomic_write_bytes  # noqa: E402
 PDAM_PANEL = ("pdam_disadvantage", "pdam_gap_policy", "pdam_gap_exploration")
 
 
-def _save(fig, path: str) -> None:
+def save_figure(fig, path: str) -> None:
   """Writes ``fig`` as a PNG to ``path`` atomically and closes it."""
   fig.tight_layout()
   buf = io.BytesIO()
@@ -68,7 +68,7 @@ def plot_curves(path: str, rows: Sequence[dict], title: str,
     ax.legend(loc="best", fontsize=8)
   n_seeds = len({r["seed"] for r in rows})
   fig.suptitle(f"{title} (mean ± s.e. over {n_seeds} seed{'s' if n_seeds != 1 else ''})", fontsize=10)
-  _save(fig, path)
+  save_figure(fig, path)
 
 
 def plot_runs(path: str, runs: Mapping[str, Sequence[dict]], metrics: Sequence[str], title: str) -> None:
@@ -87,4 +87,4 @@ def plot_runs(path: str, runs: Mapping[str, Sequence[dict]], metrics: Sequence[s
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
   fig.suptitle(f"{title} (mean ± s.e. over seeds)", fontsize=10)
-  _save(fig, path)
+  save_figure(fig, path)

@@ -57,6 +57,13 @@ def make_epoch(config: Config, mesh=None):
   return functools.partial(epoch_seeds, config)
 
 
+def compile_epoch(config: Config, states, mesh=None):
+  """The epoch of :func:`make_epoch` compiled ahead of time for ``states`` (``lower().compile()``)."""
+  if mesh is None:
+    return epoch_seeds.lower(config, states).compile()
+  return sharding.epoch_on_mesh.lower(config, mesh, states).compile()
+
+
 def _run_record(config: Config, seeds: Sequence[int], exploration: Exploration | None) -> dict:
   meta = exploration.metadata if exploration is not None else {}
   from lazyrl import __version__  # pylint: disable=import-outside-toplevel
@@ -180,13 +187,9 @@ class Run:
     self.title = f"{config.algo} on {config.env}"
 
   def precompile(self) -> float:
-    """Compiles the epoch ahead of time (``lower().compile()``) and uses it; the seconds it took."""
+    """Compiles the epoch ahead of time and uses it; the seconds it took."""
     t0 = time.perf_counter()
-    if self.mesh is None:
-      compiled = epoch_seeds.lower(self.config, self.states).compile()
-    else:
-      compiled = sharding.epoch_on_mesh.lower(self.config, self.mesh, self.states).compile()
-    self.epoch_fn = compiled
+    self.epoch_fn = compile_epoch(self.config, self.states, self.mesh)
     return time.perf_counter() - t0
 
   def step(self, epochs: int, checkpoint_every: int = 1) -> dict[str, np.ndarray]:
@@ -240,15 +243,14 @@ def train_interleaved(runs: Sequence[Run], epochs: int, progress: bool = True, c
   The runs stay in lockstep (a round steps every run at the lowest epoch), so a comparison stopped
   at any point has the same number of epochs for every run, and one process pays the imports
   and the datasets once, where separate processes sharing a GPU are time-sliced. With
-  ``precompile`` the epochs are compiled first, in threads (on an H100 host, six compiles in two
-  such processes took ~250 s, about their serial sum: do not count on the threads). ``budget_s`` (seconds from the call) stops before a round that would overrun it, judged by
-  the previous round's wall time. Returns True when every run reached ``epochs``.
+  ``precompile`` the epochs are compiled first, one after another (compiling them in threads was
+  tried: on an H100 host six compiles in two such processes took ~250 s, about their serial sum).
+  ``budget_s`` (seconds from the call) stops before a round that would overrun it, judged by the
+  previous round's wall time. Returns True when every run reached ``epochs``.
   """
   t_start = time.perf_counter()
   if precompile and runs:
-    from concurrent.futures import ThreadPoolExecutor  # pylint: disable=import-outside-toplevel
-    with ThreadPoolExecutor(max_workers=len(runs)) as pool:
-      secs = list(pool.map(lambda r: r.precompile(), runs))
+    secs = [r.precompile() for r in runs]
     print("lazyrl: compiled " + ", ".join(f"{r.title} ({s:.0f} s)" for r, s in zip(runs, secs))
           + f" in {time.perf_counter() - t_start:.0f} s", file=sys.stderr, flush=True)
   bar = None
@@ -295,5 +297,7 @@ def final_state(config: Config, seeds: Sequence[int], exploration: Exploration |
   return checkpoint.restore(os.path.join(out_dir, "checkpoints"), like)[0]
 
 
-def default_out_dir(config: Config) -> str:
-  return os.path.join("runs", f"{config.env}-{config.algo}-{time.strftime('%Y%m%d-%H%M%S')}")
+def default_out_dir(*configs: Config) -> str:
+  """``runs/ENV-ALGO[-ALGO...]-TIME``: a run's directory, or the parent of interleaved runs."""
+  algos = "-".join(c.algo for c in configs)
+  return os.path.join("runs", f"{configs[0].env}-{algos}-{time.strftime('%Y%m%d-%H%M%S')}")
