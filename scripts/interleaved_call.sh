@@ -1,22 +1,42 @@
 #!/usr/bin/env bash
 # One device call of `train.py --algo A B C` (several algorithms interleaved in one process, the
 # same epochs for each) per env, for a wall-clock budget, then the side-by-side table and plot per
-# env: the campaign behind results/lamps-mm/ (issue #8).
+# env: the campaigns behind results/lamps-mm/ (issue #8) and results/pointmaze/ (#5).
 #
 # usage (device machine, repo root):
 #   ENVS="halfcheetah hopper" ALGOS="lamps lamps-mm mbpo-sysid" NAME=lamps-mm BUDGET_MIN=8.3 \
 #     TRAIN_FLAGS="--set mjx_solver=fast" bash scripts/interleaved_call.sh
-#   SEEDS (5), OUT (/tmp/out), WORK (/tmp/interleaved)
-# With several ENVS, one process per env runs at the same time (each gets 0.9/len(ENVS) of the GPU's
+#   an ENVS entry is ENV or ENV:EXPLORATION (train.py's --exploration, e.g. pointmaze:pointmaze:50000;
+#   its folder is then ENV-<samples>); SEEDS (5), OUT (/tmp/out), WORK (/tmp/interleaved),
+#   METRICS (the compared metrics.csv columns, default eval_return)
+# With several ENVS, one process per entry runs at the same time (each gets 0.9/len(ENVS) of the GPU's
 # memory; they are time-sliced on the card, their compiles overlap on the host's cores).
-# Results: one file, $OUT/$NAME.tar, holding $NAME/device.txt (card, commit, commands) and per env
-# $NAME/<env>/{<env>-<algo>/{config.json,metrics.csv,curve.png},compare.md,compare.png,log.txt}.
+# Results: one file, $OUT/$NAME.tar, holding $NAME/device.txt (card, commit, commands) and per entry
+# $NAME/<folder>/{<env>-<algo>/{config.json,metrics.csv,curve.png},compare.md,compare.png,log.txt}.
 # No checkpoints are written (--checkpoint-every 100000).
+#
+# Longer than one device call (10 minutes): DETACH=1 starts the same work in its own process
+# session (it outlives the call while the machine stays warm, i.e. while the next call follows
+# within the idle release) and returns; then COLLECT=1 [WAIT_S=560] waits for it, up to WAIT_S
+# seconds, and puts $NAME.tar in $OUT once it is done (else it prints the logs' last lines).
 set -u
+NAME=${NAME:?set NAME}; OUT=${OUT:-/tmp/out}; WORK=${WORK:-/tmp/interleaved}; RES=$WORK/$NAME
+if [ "${COLLECT:-0}" = 1 ]; then
+  end=$((SECONDS + ${WAIT_S:-560}))
+  while kill -0 "$(cat "$WORK/$NAME.pid" 2>/dev/null || echo 0)" 2>/dev/null && [ $SECONDS -lt $end ]; do sleep 5; done
+  if [ -f "$WORK/$NAME.done/$NAME.tar" ]; then mkdir -p "$OUT" && cp "$WORK/$NAME.done/$NAME.tar" "$OUT/" && echo "collected: $OUT/$NAME.tar"
+  else echo "still running (or failed): $NAME"; tail -3 "$WORK/$NAME.detached.log" "$RES"/*/log.txt 2>/dev/null; fi
+  exit 0
+fi
+if [ "${DETACH:-0}" = 1 ]; then
+  mkdir -p "$WORK"; rm -rf "$WORK/$NAME.done"
+  DETACH=0 OUT=$WORK/$NAME.done setsid nohup bash "$0" > "$WORK/$NAME.detached.log" 2>&1 < /dev/null &
+  echo $! > "$WORK/$NAME.pid"; echo "detached: pid $(cat "$WORK/$NAME.pid"), collect with COLLECT=1 NAME=$NAME"
+  exit 0
+fi
 . "$(dirname "$0")/device_site.sh"
 export PYTHONUNBUFFERED=1
-NAME=${NAME:?set NAME}; ENVS=${ENVS:?set ENVS}; ALGOS=${ALGOS:-"lamps lamps-mm mbpo-sysid"}
-OUT=${OUT:-/tmp/out}; WORK=${WORK:-/tmp/interleaved}; RES=$WORK/$NAME
+ENVS=${ENVS:?set ENVS}; ALGOS=${ALGOS:-"lamps lamps-mm mbpo-sysid"}
 N=$(echo $ENVS | wc -w)
 if [ "$N" -gt 1 ] && command -v nvidia-smi >/dev/null; then
   export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(round(0.9 / $N, 2))")}
@@ -26,19 +46,22 @@ HARD=$(python3 -c "print(int(60 * ${BUDGET_MIN:-8.5}) + 60)")  # SIGINT a minute
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>/dev/null || lscpu | grep "Model name"
   echo "commit ${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}"; echo "start $(date -u +%FT%TZ)"
   echo "XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-}"; } > "$RES/device.txt"
+folder() { local env=${1%%:*}; [ "$1" = "$env" ] && echo "$env" || echo "$env-${1##*:}"; }
 PIDS=()
-for env in $ENVS; do
-  mkdir -p "$RES/$env"
-  CMD="python3 scripts/train.py --env $env --algo $ALGOS --seeds ${SEEDS:-5} --out $RES/$env --budget-minutes ${BUDGET_MIN:-8.5} --checkpoint-every 100000 ${TRAIN_FLAGS:-}"
+for entry in $ENVS; do
+  env=${entry%%:*}; expl=""; [ "$entry" != "$env" ] && expl=${entry#*:}; dir=$RES/$(folder "$entry")
+  mkdir -p "$dir"
+  CMD="python3 scripts/train.py --env $env --algo $ALGOS --seeds ${SEEDS:-5} ${expl:+--exploration $expl} --out $dir --budget-minutes ${BUDGET_MIN:-8.5} --checkpoint-every 100000 ${TRAIN_FLAGS:-}"
   echo "$CMD" >> "$RES/device.txt"
-  ( timeout -s INT -k 20 "$HARD" $CMD 2>&1 | sed -u 's/\r/\n/g' | grep --line-buffered -v -i "warp\|warn" > "$RES/$env/log.txt" ) &
+  ( timeout -s INT -k 20 "$HARD" $CMD 2>&1 | sed -u 's/\r/\n/g' | grep --line-buffered -v -i "warp\|warn" > "$dir/log.txt" ) &
   PIDS+=($!)
 done
 for p in "${PIDS[@]}"; do wait "$p"; done
 echo "end $(date -u +%FT%TZ)" >> "$RES/device.txt"
-for env in $ENVS; do
-  python3 scripts/compare_runs.py "$RES/$env"/$env-* --metric eval_return --out "$RES/$env" --title "$env, ${SEEDS:-5} seeds" 2>&1 \
+for entry in $ENVS; do
+  env=${entry%%:*}; f=$(folder "$entry"); dir=$RES/$f
+  python3 scripts/compare_runs.py "$dir"/$env-* $(for m in ${METRICS:-eval_return}; do echo --metric $m; done) --out "$dir" --title "$f, ${SEEDS:-5} seeds" 2>&1 \
     | grep -v -i "warp" | sed -n '3,8p'
-  grep -E "lazyrl:|stopping|error|done" "$RES/$env/log.txt" | tail -4; grep "epoch/s" "$RES/$env/log.txt" | tail -1
+  grep -E "lazyrl:|stopping|error|done" "$dir/log.txt" | tail -4; grep "epoch/s" "$dir/log.txt" | tail -1
 done
 tar -C "$WORK" -cf "$OUT/$NAME.tar" "$NAME" && echo "packed: $OUT/$NAME.tar"

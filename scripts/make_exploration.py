@@ -39,49 +39,29 @@ class _Parser(argparse.ArgumentParser):
     sys.exit(2)
 
 
-def _positive_int(s: str) -> int:
-  try:
-    v = int(s)
-  except ValueError:
-    raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}") from None
-  if v < 1:
-    raise argparse.ArgumentTypeError(f"expected a positive integer, got {s!r}")
-  return v
-
-
-def _nonneg_int(s: str) -> int:
-  try:
-    v = int(s)
-  except ValueError:
-    raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {s!r}") from None
-  if v < 0 or v >= 2**32:
-    raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {s!r}")
-  return v
-
-
 def parse_args(argv):
-  from lazyrl.cli import positive_float  # pylint: disable=import-outside-toplevel
+  from lazyrl.cli import int_at_least, positive_float  # pylint: disable=import-outside-toplevel
   p = _Parser(description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, help="env name (halfcheetah, hopper, walker2d, ant, humanoid, pointmaze)")
   p.add_argument("--expert", help="expert folder (or its expert.json) to use instead of training; "
                  "'shipped' for the packaged expert")
-  p.add_argument("--samples", type=_positive_int, default=None,
+  p.add_argument("--samples", type=int_at_least("--samples", 1), default=None,
                  help="transitions to collect (default 1000 + expert_size: 11000, humanoid 51000)")
-  p.add_argument("--seed", type=_nonneg_int, default=0, help="seed of training and of the rollout (default 0)")
+  p.add_argument("--seed", type=int_at_least("--seed", 0, below=2**32), default=0, help="seed of training and of the rollout (default 0)")
   p.add_argument("--out", help="dataset file to write (.npz)")
   p.add_argument("--overwrite", action="store_true", help="replace an existing --out / --expert-out")
   p.add_argument("--expert-out", help="folder to save a trained expert in (default experts/<env>)")
   p.add_argument("--train-only", action="store_true", help="train and save the expert, collect nothing")
   p.add_argument("--minutes", type=positive_float("--minutes"), default=None,
                  help="wall-clock training budget (stops at the first evaluation that would overrun it)")
-  p.add_argument("--timesteps", type=_positive_int, default=None,
+  p.add_argument("--timesteps", type=int_at_least("--timesteps", 1), default=None,
                  help="maximum training env steps (default: the env's PPO preset, 50M)")
-  p.add_argument("--num-envs", type=_positive_int, default=None, help="parallel training envs (preset by env)")
+  p.add_argument("--num-envs", type=int_at_least("--num-envs", 1), default=None, help="parallel training envs (preset by env)")
   p.add_argument("--ppo-overrides", metavar="JSON", default=None,
                  help='JSON object of brax ppo.train arguments to override, e.g. \'{"num_envs": 1024}\'')
-  p.add_argument("--epoch-steps", type=_positive_int, default=None,
+  p.add_argument("--epoch-steps", type=int_at_least("--epoch-steps", 1), default=None,
                  help="env steps between evaluations/checkpoints (default 5 PPO iterations)")
-  p.add_argument("--eval-episodes", type=_positive_int, default=None,
+  p.add_argument("--eval-episodes", type=int_at_least("--eval-episodes", 1), default=None,
                  help="evaluation episodes, >= 10 (default 128 after training, 10 for --expert)")
   p.add_argument("--backend", default="mjx", help="Brax backend (default mjx, what lazyrl trains on)")
   p.add_argument("--mjx-solver", default="brax",

@@ -188,9 +188,10 @@ def _run(cli, capsys, *argv):
 
 @pytest.mark.parametrize("argv,msg", [
     (["--env", "nope", "--out", "x.npz"], "unknown env 'nope'"),
-    (["--env", "ant", "--samples", "0", "--out", "x.npz"], "positive integer"),
-    (["--env", "ant", "--samples", "ten", "--out", "x.npz"], "positive integer"),
-    (["--env", "ant", "--seed", "-1", "--out", "x.npz"], "integer"),
+    (["--env", "ant", "--samples", "0", "--out", "x.npz"], "--samples must be >= 1"),
+    (["--env", "ant", "--samples", "ten", "--out", "x.npz"], "--samples must be an integer"),
+    (["--env", "ant", "--seed", "-1", "--out", "x.npz"], "--seed must be >= 0"),
+    (["--env", "ant", "--seed", str(2**32), "--out", "x.npz"], "--seed must be < 4294967296"),
     (["--env", "ant", "--minutes", "0", "--train-only"], "positive number"),
     (["--env", "ant", "--backend", "warp", "--out", "x.npz"], "backend 'warp'"),
     (["--env", "ant", "--expert", "shipped"], "--out FILE is required"),

@@ -6,8 +6,8 @@ import argparse
 import math
 
 
-def int_at_least(name: str, low: int):
-  """An integer >= ``low``."""
+def int_at_least(name: str, low: int, below: int | None = None):
+  """An integer >= ``low`` (and < ``below`` when given: a seed must fit 32 bits)."""
   def parse(text: str) -> int:
     try:
       v = int(text)
@@ -15,6 +15,8 @@ def int_at_least(name: str, low: int):
       raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
     if v < low:
       raise argparse.ArgumentTypeError(f"{name} must be >= {low}, got {v}")
+    if below is not None and v >= below:
+      raise argparse.ArgumentTypeError(f"{name} must be < {below}, got {v}")
     return v
   return parse
 
