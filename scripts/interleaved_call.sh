@@ -14,26 +14,9 @@
 # Results: one file, $OUT/$NAME.tar, holding $NAME/device.txt (card, commit, commands) and per entry
 # $NAME/<folder>/{<env>-<algo>/{config.json,metrics.csv,curve.png},compare.md,compare.png,log.txt}.
 # No checkpoints are written (--checkpoint-every 100000).
-#
-# Longer than one device call (10 minutes): DETACH=1 starts the same work in its own process
-# session (it outlives the call while the machine stays warm, i.e. while the next call follows
-# within the idle release) and returns; then COLLECT=1 [WAIT_S=560] waits for it, up to WAIT_S
-# seconds, and puts $NAME.tar in $OUT once it is done (else it prints the logs' last lines).
+# Longer than one device call (10 minutes): scripts/detached.sh.
 set -u
 NAME=${NAME:?set NAME}; OUT=${OUT:-/tmp/out}; WORK=${WORK:-/tmp/interleaved}; RES=$WORK/$NAME
-if [ "${COLLECT:-0}" = 1 ]; then
-  end=$((SECONDS + ${WAIT_S:-560}))
-  while kill -0 "$(cat "$WORK/$NAME.pid" 2>/dev/null || echo 0)" 2>/dev/null && [ $SECONDS -lt $end ]; do sleep 5; done
-  if [ -f "$WORK/$NAME.done/$NAME.tar" ]; then mkdir -p "$OUT" && cp "$WORK/$NAME.done/$NAME.tar" "$OUT/" && echo "collected: $OUT/$NAME.tar"
-  else echo "still running (or failed): $NAME"; tail -3 "$WORK/$NAME.detached.log" "$RES"/*/log.txt 2>/dev/null; fi
-  exit 0
-fi
-if [ "${DETACH:-0}" = 1 ]; then
-  mkdir -p "$WORK"; rm -rf "$WORK/$NAME.done"
-  DETACH=0 OUT=$WORK/$NAME.done setsid nohup bash "$0" > "$WORK/$NAME.detached.log" 2>&1 < /dev/null &
-  echo $! > "$WORK/$NAME.pid"; echo "detached: pid $(cat "$WORK/$NAME.pid"), collect with COLLECT=1 NAME=$NAME"
-  exit 0
-fi
 . "$(dirname "$0")/device_site.sh"
 export PYTHONUNBUFFERED=1
 ENVS=${ENVS:?set ENVS}; ALGOS=${ALGOS:-"lamps lamps-mm mbpo-sysid"}

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Issue #6's GPU measurements in one go (longer than one device call: run it under
+# scripts/detached.sh and collect call after call):
+#   1. ant LAMPS epochs at 1, 2, 5, 10 seeds (floor at 1 and 5 seeds)       -> the seeds table
+#   2. humanoid at 1 and 5 seeds (floor at both; 5 seeds with full buffers) -> the humanoid targets
+#   3. ant at 20 seeds (recorded as out_of_memory where it does not fit)
+#   4. ant at 1 and 5 seeds with matmul_precision=float32 (no floor)        -> what TF32 saves
+# usage (device machine, repo root):
+#   bash scripts/detached.sh start perf bash benchmarks/gpu_perf_campaign.sh
+#   WAIT_S=560 bash scripts/detached.sh collect perf     # (repeat until "finished")
+# Results: $OUT/bench/iteration_*.json and $OUT/bench/log.txt (benchmarks/gpu_bench_call.sh).
+# STEPS selects parts (default "1 2 3 4").
+set -u
+cd "$(dirname "$0")/.."
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95} EPOCHS=1 WARMUP=0 PER_ENV_S=${PER_ENV_S:-1500}
+for step in ${STEPS:-1 2 3 4}; do
+  case $step in
+    1) BENCH="ant:1,2,5,10" BENCH_SET="--floor-seeds 1 5" bash benchmarks/gpu_bench_call.sh ;;
+    2) BENCH="humanoid:1,5" BENCH_SET="" bash benchmarks/gpu_bench_call.sh ;;
+    3) BENCH="ant:20" BENCH_SET="--no-floor" bash benchmarks/gpu_bench_call.sh ;;
+    4) BENCH="ant:1,5" BENCH_SET="--no-floor --set matmul_precision=float32" TAG=float32 bash benchmarks/gpu_bench_call.sh ;;
+  esac
+done
