@@ -118,7 +118,16 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: in
          "compile_s": compile_s, "init_s": init_s, "peak_memory_bytes": peak_memory(devices), "devices": devices,
          "eval_returns": returns, "epoch_counts": counts, "floor_s": None, "epoch_over_floor": None}
   if with_floor:  # the unit operations, timed on the same device right after (benchmarks/floor.py)
-    units = floor.measure_units(config, states, reps=5)
+    del compiled
+    try:
+      units = floor.measure_units(config, states, reps=5)
+    except Exception as e:  # noqa: BLE001  (a floor that does not fit beside the state keeps the epoch's numbers)
+      if not is_out_of_memory(e):
+        raise
+      print(f"[bench] seeds={seeds}: the floor ran out of device memory ({str(e).splitlines()[0][:200]})",
+            file=sys.stderr, flush=True)
+      out.update(floor_out_of_memory=True, floor_error=str(e).splitlines()[0][:500])
+      return out
     floors = [floor.floor_seconds(units, c) for c in counts]
     out.update(units=units, floor_s=float(np.median([f for f, _ in floors])),
                floor_parts_s=floors[int(np.argsort([f for f, _ in floors])[len(floors) // 2])][1],

@@ -72,7 +72,7 @@ def table(rows: list[dict]) -> str:
                                                            else f" (target ≤ 1.5: missed by {ratio / TARGET_RATIO:.2f}×)")
     mem = r.get("peak_memory_bytes")
     lines.append(f"| {r['seeds']} | {_fmt(e, '.2f')} | {_fmt(ratio, '.2f')}{mark} | {_fmt(None if e is None else e / r['seeds'], '.2f')} "
-                 f"| {_fmt(r.get('floor_s'), '.2f')} | {_fmt(r.get('epoch_over_floor'), '.2f')} | {_fmt(r.get('compile_s'), '.1f')} "
+                 f"| {'out of memory' if r.get('floor_out_of_memory') else _fmt(r.get('floor_s'), '.2f')} | {_fmt(r.get('epoch_over_floor'), '.2f')} | {_fmt(r.get('compile_s'), '.1f')} "
                  f"| {_fmt(None if mem is None else mem / 1e9, '.1f')} GB |".replace("— GB", "—"))
   return "\n".join(lines)
 

@@ -159,6 +159,38 @@ def test_iteration_time_records_an_out_of_memory_seed_count_and_goes_on(monkeypa
     iteration_time.main(argv)
 
 
+def test_iteration_time_keeps_the_epoch_when_only_the_floor_runs_out_of_memory(monkeypatch):
+  """The floor's unit scans run beside the epoch's state; if they do not fit, the epoch's own time,
+  compile time and peak memory are still the result (``floor_out_of_memory``), not lost."""
+  import jax
+  from lazyrl import config as cfg
+  from lazyrl import runner
+
+  class FakeCompiled:
+    def __call__(self, states):
+      return states, {"eval_return": np.zeros(1)}
+
+  monkeypatch.setattr(runner, "init_seeds", lambda config, keys, exploration: {"x": np.zeros(1)})
+  monkeypatch.setattr(runner, "compile_epoch", lambda config, states, mesh: FakeCompiled())
+  monkeypatch.setattr(iteration_time.floor, "epoch_counts", lambda config, metrics: {})
+  monkeypatch.setattr(iteration_time, "peak_memory", lambda devices: 123)
+
+  def oom(config, states, reps):
+    raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 20.12GiB")
+  monkeypatch.setattr(iteration_time.floor, "measure_units", oom)
+  config = cfg.make_config("pointmaze", "lamps")
+  r = iteration_time.bench(config, 1, None, epochs=2, warmup=0, with_floor=True)
+  assert r["floor_out_of_memory"] is True and "RESOURCE_EXHAUSTED" in r["floor_error"]
+  assert r["epoch_s"] is not None and len(r["epoch_times_s"]) == 2 and r["peak_memory_bytes"] == 123
+  assert r["floor_s"] is None and "out_of_memory" not in r
+
+  def broken(config, states, reps):
+    raise ValueError("a bug")
+  monkeypatch.setattr(iteration_time.floor, "measure_units", broken)
+  with pytest.raises(ValueError, match="a bug"):
+    iteration_time.bench(config, 1, None, epochs=1, warmup=0, with_floor=True)
+
+
 def _iteration_json(path, seeds, epoch_s, commit="c1", **extra):
   r = {"seeds": seeds, "epoch_s": epoch_s, "floor_s": None, "epoch_over_floor": None, "compile_s": 30.0,
        "peak_memory_bytes": int(4e9 * seeds), "device": "NVIDIA H100 80GB HBM3", "jax_version": "0",
