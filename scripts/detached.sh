@@ -23,7 +23,7 @@ case $verb in
   collect)
     [ -d "$D" ] || { echo "detached.sh: error: nothing started as $NAME under $WORK" >&2; exit 2; }
     end=$((SECONDS + ${WAIT_S:-560}))
-    while [ ! -f "$D/rc" ] && [ $SECONDS -lt $end ]; do sleep 5; done
+    while [ ! -f "$D/rc" ] && [ $SECONDS -lt $end ]; do sleep 1; done
     tail -n ${TAIL:-15} "$D/detached.log" | tr '\r' '\n' | grep -v -i "warp\|warn" | tail -n ${TAIL:-15}
     mkdir -p "$OUT" && tar -C "$WORK" -cf "$OUT/$NAME.tar" "$NAME"
     if [ -f "$D/rc" ]; then echo "finished (rc $(cat "$D/rc")): $OUT/$NAME.tar"; else echo "running: $OUT/$NAME.tar so far"; fi ;;
