@@ -3,6 +3,7 @@
 
     python benchmarks/floor.py --env ant --seeds 1 5
     python benchmarks/floor.py --env halfcheetah --seeds 1 --set sac_hidden_size=256
+    python benchmarks/floor.py --env ant --seeds 1 5 --units sac_update sac_sample sac_critic sac_adam sac_polyak
 
 An epoch (spec §1.5) is made of five kinds of work. Each is timed here inside a ``lax.scan`` with
 nothing else in it, vmapped over the seeds exactly as the epoch is:
@@ -42,6 +43,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 UNITS = ("sac_update", "model_step", "model_epoch", "rollout_step", "env_step", "eval_step")
+# Timed ablations of ``sac_update`` (``--units``; not part of the floor): which part of the update
+# makes its cost grow with the seeds. ``sac_sample``: the batches alone; ``sac_critic``: batches +
+# critic gradient + its Adam step (the same critic step as the update's, bitwise); ``sac_adam``: the
+# Adam steps of critic and actor alone (the parameters as gradients); ``sac_polyak``: the target
+# update alone.
+SAC_PARTS = ("sac_sample", "sac_critic", "sac_adam", "sac_polyak")
 
 
 def device_slug(dev: str) -> str:
@@ -60,6 +67,8 @@ def unit_functions(config):
   ``fn(state, carry, key) -> carry`` is scanned ``iterations`` times over ``carry = pick(state)``,
   the part of the state the unit writes; the rest of the state is read-only (not copied).
   """
+  import optax
+  from lazyrl.agents import sac
   from lazyrl.algorithms import mbrl
   from lazyrl.data import replay
   from lazyrl.models import ensemble, training
@@ -71,6 +80,34 @@ def unit_functions(config):
   def sac_update(state, sac_state, key):
     batch, actor_batch, k_up = mbrl.sac_batches(config, state, key)
     return update(sac_state, batch, actor_batch, k_up)[0]
+
+  opt = sac.make_optimizer(config)
+  critic_grad = jax.grad(sac.make_critic_loss(config, networks))
+
+  def sac_sample(state, acc, key):
+    batch, actor_batch, _ = mbrl.sac_batches(config, state, key)
+    return acc + sum(jnp.sum(x) for x in jax.tree.leaves((batch, actor_batch))
+                     if jnp.issubdtype(x.dtype, jnp.floating))
+
+  def sac_critic(state, s, key):
+    batch, _, k_up = mbrl.sac_batches(config, state, key)
+    k_critic, _ = jax.random.split(k_up)  # as sac.make_update splits it
+    g = critic_grad(s.critic_params, s.actor_params, s.target_critic_params, s.alpha, batch, k_critic)
+    u, o = opt.update(g, s.critic_opt_state, s.critic_params)
+    return s.replace(critic_params=optax.apply_updates(s.critic_params, u), critic_opt_state=o)
+
+  def sac_adam(state, s, key):
+    del state, key
+    cu, co = opt.update(s.critic_params, s.critic_opt_state, s.critic_params)
+    au, ao = opt.update(s.actor_params, s.actor_opt_state, s.actor_params)
+    return s.replace(critic_params=optax.apply_updates(s.critic_params, cu), critic_opt_state=co,
+                     actor_params=optax.apply_updates(s.actor_params, au), actor_opt_state=ao)
+
+  def sac_polyak(state, s, key):
+    del state, key
+    tau = config.sac_tau
+    return s.replace(target_critic_params=jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p,
+                                                       s.target_critic_params, s.critic_params))
 
   def model_step(state, model, key):
     data = state.replay
@@ -126,7 +163,10 @@ def unit_functions(config):
           "model_epoch": (model_epoch, model, 20),
           "rollout_step": (rollout_step, lambda st: st.sac_buffer, 25),
           "env_step": (env_step, lambda st: (st.env_state, st.episode_step, st.needs_reset), 200),
-          "eval_step": (eval_step, lambda st: st.env_state, 200)}
+          "eval_step": (eval_step, lambda st: st.env_state, 200),
+          "sac_sample": (sac_sample, lambda st: jnp.float32(0), 200),
+          "sac_critic": (sac_critic, lambda st: st.sac, 200), "sac_adam": (sac_adam, lambda st: st.sac, 200),
+          "sac_polyak": (sac_polyak, lambda st: st.sac, 200)}
 
 
 def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) -> dict[str, dict]:
@@ -203,6 +243,9 @@ def main(argv=None) -> int:
   p.add_argument("--algo", default="lamps", choices=ALGOS)
   p.add_argument("--seeds", type=int, nargs="+", default=[1, 5])
   p.add_argument("--reps", type=int, default=5, help="timed runs per unit (median reported)")
+  p.add_argument("--units", nargs="+", default=list(UNITS), choices=UNITS + SAC_PARTS,
+                 help="units to time (default: the floor's six; the sac_* ablations split sac_update)")
+  p.add_argument("--tag", default="", help="suffix for the result file name")
   p.add_argument("--exploration", default="random", help="'default', 'random' or a path")
   p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
   p.add_argument("--out", default=os.path.join(HERE, "results"))
@@ -220,11 +263,11 @@ def main(argv=None) -> int:
   dev = iteration_time.device_name()
   for seeds in args.seeds:
     states = runner.init_seeds(config, runner.seed_keys(range(seeds)), exploration)
-    units = measure_units(config, states, args.reps)
+    units = measure_units(config, states, args.reps, units=tuple(args.units))
     r = {"device": dev, "env": args.env, "algo": args.algo, "seeds": seeds, "units": units,
          "overrides": args.set, "exploration": source, "jax_version": jax.__version__,
          "commit": iteration_time.commit()}
-    name = f"floor_{args.env}_{args.algo}_{seeds}seeds_{device_slug(dev)}.json"
+    name = f"floor_{args.env}_{args.algo}_{seeds}seeds_{device_slug(dev)}{('_' + args.tag) if args.tag else ''}.json"
     with open(os.path.join(args.out, name), "w") as f:
       json.dump(r, f, indent=2)
     print(json.dumps({"seeds": seeds, **{k: v["per_iteration_s"] for k, v in units.items()}}))

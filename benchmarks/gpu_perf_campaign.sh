@@ -5,19 +5,26 @@
 #   2. humanoid at 1 and 5 seeds (floor at both; 5 seeds with full buffers) -> the humanoid targets
 #   3. ant at 20 seeds (recorded as out_of_memory where it does not fit)
 #   4. ant at 1 and 5 seeds with matmul_precision=float32 (no floor)        -> what TF32 saves
+#   5. floor.py's ablations of the SAC update, ant at 1 and 5 seeds           -> why 5 seeds cost 2.3x
 # usage (device machine, repo root):
 #   bash scripts/detached.sh start perf bash benchmarks/gpu_perf_campaign.sh
 #   WAIT_S=560 bash scripts/detached.sh collect perf     # (repeat until "finished")
-# Results: $OUT/bench/iteration_*.json and $OUT/bench/log.txt (benchmarks/gpu_bench_call.sh).
-# STEPS selects parts (default "1 2 3 4").
+# Results: $OUT/bench/iteration_*.json, floor_*_sac_parts.json and $OUT/bench/log.txt
+# (benchmarks/gpu_bench_call.sh). STEPS selects parts (default "1 2 3 4 5"; after the `bf0fd59`
+# campaign, what is left is STEPS="5 2 4" with BENCH_HUMANOID=humanoid:5).
 set -u
 cd "$(dirname "$0")/.."
+. scripts/device_site.sh
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95} EPOCHS=1 WARMUP=0 PER_ENV_S=${PER_ENV_S:-1500}
-for step in ${STEPS:-1 2 3 4}; do
+for step in ${STEPS:-1 2 3 4 5}; do
   case $step in
     1) BENCH="ant:1,2,5,10" BENCH_SET="--floor-seeds 1 5" bash benchmarks/gpu_bench_call.sh ;;
-    2) BENCH="humanoid:1,5" BENCH_SET="" bash benchmarks/gpu_bench_call.sh ;;
+    2) BENCH=${BENCH_HUMANOID:-humanoid:1,5} BENCH_SET="" bash benchmarks/gpu_bench_call.sh ;;
     3) BENCH="ant:20" BENCH_SET="--no-floor" bash benchmarks/gpu_bench_call.sh ;;
     4) BENCH="ant:1,5" BENCH_SET="--no-floor --set matmul_precision=float32" TAG=float32 bash benchmarks/gpu_bench_call.sh ;;
+    5) mkdir -p "${OUT:-/tmp/out}/bench"
+       timeout ${PER_ENV_S} python3 benchmarks/floor.py --env ant --seeds 1 5 --exploration random --tag sac_parts \
+         --units sac_update sac_sample sac_critic sac_adam sac_polyak --out "${OUT:-/tmp/out}/bench" 2>&1 \
+         | grep --line-buffered -v -i "warp\|warn" >> "${OUT:-/tmp/out}/bench/log.txt" ;;
   esac
 done

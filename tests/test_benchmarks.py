@@ -10,7 +10,7 @@ import pytest
 
 import lazyrl
 
-from engine_helpers import TINY, tiny_config
+from engine_helpers import TINY, exploration, tiny_config
 
 BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
 sys.path.insert(0, BENCH)
@@ -80,6 +80,32 @@ def test_iteration_time_rejects_bad_input(argv, needle, capsys, tmp_path):
   err = capsys.readouterr().err
   assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
   assert os.listdir(tmp_path) == []
+
+
+def test_sac_update_ablations_time_the_parts_of_the_same_update(tmp_path):
+  """``sac_critic`` is the update's own critic step (bitwise the critic parameters a full update
+  makes from the same state and key); ``sac_polyak`` is the target step alone; every part is timed."""
+  import jax
+  config = tiny_config("pointmaze", sac_target_update_interval=1)
+  state = lazyrl.init(config, jax.random.key(0), exploration("pointmaze"))
+  fns = floor.unit_functions(config)
+  key = jax.random.key(3)
+  full = fns["sac_update"][0](state, state.sac, key)
+  critic = fns["sac_critic"][0](state, state.sac, key)
+  for a, b in zip(jax.tree.leaves(full.critic_params), jax.tree.leaves(critic.critic_params)):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  assert any(not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in
+             zip(jax.tree.leaves(state.sac.critic_params), jax.tree.leaves(critic.critic_params)))
+  polyak = fns["sac_polyak"][0](state, critic, key)
+  tau = config.sac_tau
+  for t, p_, n in zip(jax.tree.leaves(critic.target_critic_params), jax.tree.leaves(critic.critic_params),
+                      jax.tree.leaves(polyak.target_critic_params)):
+    np.testing.assert_allclose(np.asarray(n), (1 - tau) * np.asarray(t) + tau * np.asarray(p_), rtol=1e-6, atol=1e-7)
+  assert floor.main(["--env", "pointmaze", "--seeds", "2", "--reps", "1", "--units", *floor.SAC_PARTS,
+                     "--out", str(tmp_path), "--tag", "parts"] + TINY_SET) == 0
+  with open(tmp_path / "floor_pointmaze_lamps_2seeds_cpu_parts.json") as f:
+    r = json.load(f)
+  assert set(r["units"]) == set(floor.SAC_PARTS) and all(u["per_iteration_s"] > 0 for u in r["units"].values())
 
 
 def test_floor_rejects_an_unknown_env(capsys):
