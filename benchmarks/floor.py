@@ -105,9 +105,7 @@ def unit_functions(config):
 
   def sac_polyak(state, s, key):
     del state, key
-    tau = config.sac_tau
-    return s.replace(target_critic_params=jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p,
-                                                       s.target_critic_params, s.critic_params))
+    return s.replace(target_critic_params=sac.polyak(s.target_critic_params, s.critic_params, config.sac_tau))
 
   def model_step(state, model, key):
     data = state.replay

@@ -124,9 +124,9 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: in
     except Exception as e:  # noqa: BLE001  (a floor that does not fit beside the state keeps the epoch's numbers)
       if not is_out_of_memory(e):
         raise
-      print(f"[bench] seeds={seeds}: the floor ran out of device memory ({str(e).splitlines()[0][:200]})",
+      print(f"[bench] seeds={seeds}: the floor ran out of device memory ({first_line(e, 200)})",
             file=sys.stderr, flush=True)
-      out.update(floor_out_of_memory=True, floor_error=str(e).splitlines()[0][:500])
+      out.update(floor_out_of_memory=True, floor_error=first_line(e, 500))
       return out
     floors = [floor.floor_seconds(units, c) for c in counts]
     out.update(units=units, floor_s=float(np.median([f for f, _ in floors])),
@@ -135,6 +135,11 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: in
     print(f"[bench] seeds={seeds} floor {out['floor_s']:.3f}s, epoch/floor {out['epoch_over_floor']:.2f}",
           file=sys.stderr, flush=True)
   return out
+
+
+def first_line(e: BaseException, limit: int) -> str:
+  """The error's first line, cut at ``limit`` characters (XLA's messages run on for pages)."""
+  return str(e).splitlines()[0][:limit]
 
 
 def is_out_of_memory(e: BaseException) -> bool:
@@ -189,11 +194,11 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001  (only an out-of-memory is recorded; the rest propagates)
       if not is_out_of_memory(e):
         raise
-      print(f"[bench] seeds={seeds}: out of device memory ({str(e).splitlines()[0][:200]})",
+      print(f"[bench] seeds={seeds}: out of device memory ({first_line(e, 200)})",
             file=sys.stderr, flush=True)
       r = {"seeds": seeds, "epoch_s": None, "floor_s": None, "epoch_over_floor": None, "compile_s": None,
            "peak_memory_bytes": None, "devices": args.devices, "out_of_memory": True,
-           "error": str(e).splitlines()[0][:500]}
+           "error": first_line(e, 500)}
     r.update(device=dev, env=args.env, algo=args.algo, jax_version=jax.__version__,
              commit=commit(), date=datetime.date.today().isoformat(), overrides=args.set,
              exploration=source, host=platform.node(), cpu_count=os.cpu_count(),

@@ -82,6 +82,11 @@ def make_alpha_loss(config) -> Callable:
   return alpha_loss
 
 
+def polyak(target, params, tau):
+  """The target critic's Polyak average ``(1 − τ)·target + τ·params`` (spec §1.4; τ = 0 leaves it)."""
+  return jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p, target, params)
+
+
 def make_update(config, networks: Networks, advantage: bool) -> Callable:
   """Returns ``update(sac_state, model_batch, actor_batch, key) -> (sac_state, metrics)``.
 
@@ -117,9 +122,9 @@ def make_update(config, networks: Networks, advantage: bool) -> Callable:
       log_alpha = optax.apply_updates(s.log_alpha, up)
       alpha = jnp.exp(log_alpha)
 
-    polyak = (s.updates % config.sac_target_update_interval) == 0
-    tau = jnp.where(polyak, config.sac_tau, 0.0)
-    target = jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p, s.target_critic_params, critic_params)
+    due = (s.updates % config.sac_target_update_interval) == 0
+    tau = jnp.where(due, config.sac_tau, 0.0)
+    target = polyak(s.target_critic_params, critic_params, tau)
     new = SACState(actor_params=actor_params, critic_params=critic_params, target_critic_params=target,
                    actor_opt_state=actor_opt_state, critic_opt_state=critic_opt_state,
                    log_alpha=log_alpha, alpha_opt_state=alpha_opt_state, alpha=alpha,
