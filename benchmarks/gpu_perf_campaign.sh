@@ -22,9 +22,7 @@ for step in ${STEPS:-1 2 3 4 5}; do
     2) BENCH=${BENCH_HUMANOID:-humanoid:1,5} BENCH_SET="" bash benchmarks/gpu_bench_call.sh ;;
     3) BENCH="ant:20" BENCH_SET="--no-floor" bash benchmarks/gpu_bench_call.sh ;;
     4) BENCH="ant:1,5" BENCH_SET="--no-floor --set matmul_precision=float32" TAG=float32 bash benchmarks/gpu_bench_call.sh ;;
-    5) mkdir -p "${OUT:-/tmp/out}/bench"
-       timeout ${PER_ENV_S} python3 benchmarks/floor.py --env ant --seeds 1 5 --exploration random --tag sac_parts \
-         --units sac_update sac_sample sac_critic sac_adam sac_polyak --out "${OUT:-/tmp/out}/bench" 2>&1 \
-         | grep --line-buffered -v -i "warp\|warn" >> "${OUT:-/tmp/out}/bench/log.txt" ;;
+    5) BENCH="ant:1,5" BENCH_SCRIPT=floor TAG=sac_parts \
+         BENCH_SET="--units sac_update sac_sample sac_critic sac_adam sac_polyak" bash benchmarks/gpu_bench_call.sh ;;
   esac
 done

@@ -52,3 +52,29 @@ def test_detached_bad_input(tmp_path):
     r = _run(args, tmp_path)
     assert r.returncode == 2, args
     assert len(r.stderr.strip().splitlines()) == 1 and msg in r.stderr
+
+
+def test_gpu_bench_call_runs_iteration_time_or_floor_per_env(tmp_path):
+  """benchmarks/gpu_bench_call.sh: one process per BENCH entry with its seeds and flags, the
+  iteration benchmark by default and floor.py with BENCH_SCRIPT=floor (python3 stubbed out)."""
+  stub = tmp_path / "bin"
+  stub.mkdir()
+  (stub / "python3").write_text('#!/bin/sh\necho "ARGS $*"\n')
+  (stub / "python3").chmod(0o755)
+  script = os.path.join(ROOT, "benchmarks", "gpu_bench_call.sh")
+  env = dict(os.environ, PATH=f"{stub}:{os.environ['PATH']}", OUT=str(tmp_path / "out"), LAZYRL_COMMIT="abc")
+  for extra, want in (({}, ["benchmarks/iteration_time.py --algo lamps --epochs 1 --warmup 1 --env ant --seeds 1 5",
+                            "benchmarks/iteration_time.py --algo lamps --epochs 1 --warmup 1 --env hopper --seeds 2"]),
+                      ({"BENCH_SCRIPT": "floor", "TAG": "parts", "BENCH_SET": "--units sac_update"},
+                       ["benchmarks/floor.py --env ant --seeds 1 5 --exploration random --out "
+                        f"{tmp_path / 'out' / 'bench'} --units sac_update --tag parts"])):
+    log = tmp_path / "out" / "bench" / "log.txt"
+    if log.exists():
+      log.unlink()
+    r = subprocess.run(["bash", script], env=dict(env, BENCH="ant:1,5 hopper:2" if not extra else "ant:1,5", **extra),
+                       cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert r.returncode in (0, 1), r.stderr  # the final grep finds no JSON line: rc 1
+    args = [line[5:] for line in log.read_text().splitlines() if line.startswith("ARGS ")]
+    assert len(args) == len(want)
+    for got, w in zip(args, want):
+      assert got.startswith(w), (got, w)
