@@ -15,7 +15,8 @@ unit                one iteration                                               
                     α update + Polyak (``sac_batch_size``, ``sac_hidden_size``)
 ``model_step``      one ensemble minibatch: gather, NLL gradient, Adam          ``model_minibatches``
 ``model_epoch``     per model epoch: the shuffle of the data and the holdout    ``model_epochs``
-                    score
+                    score (over the filled validation slots, at the states'
+                    replay size)
 ``rollout_step``    one branched-rollout step of ``rollout_batch_size`` starts  ``model_fits`` × length
                     (policy sample, elite sample, termination, masked insert)
 ``env_step``        one real env step with the mean action (batch = seeds)      ``epoch_length``
@@ -119,13 +120,14 @@ def unit_functions(config):
     return model.replace(params=params, opt_state=opt_state)
 
   def model_epoch(state, model, key):
-    data = state.replay
+    data = state.replay  # not filled (measure_units): the holdout has the state's real size
     order = training.random_order(key, data.size, data.storage)
-    v_max = training.validation_width(config, data.storage)
-    idx = order[:v_max]
-    x = jnp.concatenate([data.data["obs"][idx], data.data["action"][idx]], axis=-1)
-    y = ensemble.targets(data.data["obs"][idx], data.data["next_obs"][idx], data.data["reward"][idx])
-    val = ensemble.mse_score(model.params, model.normalizer(x), y, jnp.ones((v_max,), bool), lo, hi)
+    idx = order[:training.validation_width(config, data.storage)]
+    n_val = jnp.floor(data.size.astype(jnp.float32) * config.validation_ratio).astype(jnp.int32)
+    count = jnp.where(n_val > 0, n_val, data.size - n_val)  # as training.fit counts it
+    x = model.normalizer(jnp.concatenate([data.data["obs"], data.data["action"]], axis=-1))
+    y = ensemble.targets(data.data["obs"], data.data["next_obs"], data.data["reward"])
+    val = training.holdout_score(model.params, x, y, idx, count, config.model_score_chunk, lo, hi)
     # Feed the score back so the work is not dead code (a no-op on the parameters' values).
     params = jax.tree.map(lambda p: p + 0.0 * jnp.sum(val), model.params)
     return model.replace(params=params)
@@ -175,6 +177,7 @@ def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) ->
   """
   from lazyrl.jax_utils import matmul_precision  # pylint: disable=import-outside-toplevel
   seeds = int(states.env_steps.shape[0])
+  unfilled_replay = states.replay
   states = states.replace(sac_buffer=jax.vmap(_filled)(states.sac_buffer),
                           replay=jax.vmap(_filled)(states.replay),
                           policy=jax.vmap(_filled)(states.policy))
@@ -182,6 +185,9 @@ def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) ->
   out = {}
   for name in units:
     fn, pick, iters = fns[name]
+    # model_epoch's work follows the data the fit really holds (its holdout score runs over the
+    # filled validation slots): timed at the given states' replay size, not the ring's capacity.
+    unit_states = states.replace(replay=unfilled_replay) if name == "model_epoch" else states
 
     def run(states, carry, key, fn=fn, iters=iters):
       def body(c, k):
@@ -189,16 +195,16 @@ def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) ->
       with matmul_precision(config):  # as lamps_step traces them
         return jax.lax.scan(body, carry, jax.random.split(key, iters))[0]
 
-    fresh = lambda: jax.tree.map(jnp.copy, jax.vmap(pick)(states))  # donated: written in place
+    fresh = lambda: jax.tree.map(jnp.copy, jax.vmap(pick)(unit_states))  # donated: written in place
     t0 = time.perf_counter()
-    compiled = jax.jit(run, donate_argnums=1).lower(states, fresh(), jax.random.key(0)).compile()
+    compiled = jax.jit(run, donate_argnums=1).lower(unit_states, fresh(), jax.random.key(0)).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(states, fresh(), jax.random.key(1)))  # warm-up
+    jax.block_until_ready(compiled(unit_states, fresh(), jax.random.key(1)))  # warm-up
     times = []
     for r in range(reps):
       carry = jax.block_until_ready(fresh())
       t0 = time.perf_counter()
-      jax.block_until_ready(compiled(states, carry, jax.random.key(2 + r)))
+      jax.block_until_ready(compiled(unit_states, carry, jax.random.key(2 + r)))
       times.append(time.perf_counter() - t0)
     out[name] = {"per_iteration_s": float(np.median(times)) / iters, "compile_s": compile_s,
                  "iterations": iters, "times_s": times}

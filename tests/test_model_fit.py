@@ -90,3 +90,43 @@ def test_elites_are_the_best_holdout_members():
   mean, _ = ensemble.forward(out.params, out.normalizer(jnp.asarray(z, jnp.float32)), -10.0, 0.5)
   score = np.mean((np.asarray(mean) - y) ** 2, axis=(1, 2))
   assert elites == set(np.argsort(score)[:4].tolist())
+
+
+@pytest.mark.parametrize("count", [1, 37, 100, 333, 500])
+def test_holdout_score_chunked_matches_numpy(count):
+  """The chunked score over ``idx[:count]`` equals a float64 numpy MSE of those rows, for chunk
+  sizes that do and do not divide the width, and chunk 0 (one masked pass) agrees."""
+  _, _, data = linear_system(n=600)
+  cfg = config()
+  model = training.init_model(cfg, jax.random.key(3), OBS, ACT)
+  x = jnp.asarray(np.concatenate([data["obs"], data["action"]], -1), jnp.float32)
+  y = jnp.asarray(np.concatenate([data["next_obs"] - data["obs"], data["reward"][:, None]], -1), jnp.float32)
+  idx = jnp.asarray(np.random.default_rng(0).permutation(600)[:500], jnp.int32)   # width 500
+  params64 = [{k: np.asarray(v, np.float64) for k, v in layer.items()} for layer in model.params]
+  h = np.asarray(x, np.float64)[np.asarray(idx)[:count]]
+  h = np.broadcast_to(h, (cfg.ensemble_size,) + h.shape)
+  for i, layer in enumerate(params64):
+    h = h @ layer["w"] + layer["b"]
+    if i < len(params64) - 1:
+      h = h / (1.0 + np.exp(-h))  # silu (mbrl-lib's swish)
+  want = np.mean((h[..., : OBS + 1] - np.asarray(y, np.float64)[np.asarray(idx)[:count]]) ** 2, axis=(1, 2))
+  score = jax.jit(training.holdout_score, static_argnums=(5, 6, 7))
+  for chunk in (0, 64, 100, 499, 500, 4096):
+    got = np.asarray(score(model.params, x, y, idx, jnp.int32(count), chunk, cfg.model_min_logvar,
+                           cfg.model_max_logvar))
+    np.testing.assert_allclose(got, want, rtol=2e-5, err_msg=f"chunk {chunk}")
+
+
+def test_fit_same_with_chunked_and_full_holdout():
+  """model_score_chunk changes how the holdout is summed, not the fit: elites and epochs agree."""
+  _, _, data = linear_system(n=700)
+  ring = ring_of(data, 1000)
+  outs = []
+  for chunk in (0, 32):
+    cfg = config(model_score_chunk=chunk, num_epochs_train_model=6)
+    model = training.init_model(cfg, jax.random.key(0), OBS, ACT)
+    outs.append(jax.jit(training.fit, static_argnums=0)(cfg, model, ring, jax.random.key(1)))
+  (a, ma), (b, mb) = outs
+  assert np.array_equal(np.asarray(a.elites), np.asarray(b.elites))
+  assert float(ma["model_train_epochs"]) == float(mb["model_train_epochs"])
+  np.testing.assert_allclose(float(ma["model_best_val_score"]), float(mb["model_best_val_score"]), rtol=1e-5)

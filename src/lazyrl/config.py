@@ -82,6 +82,7 @@ class Config:
   patience: int = 5                     # model-fit epochs without 1% improvement before stopping
   improvement_threshold: float = 0.01
   num_epochs_train_model: Optional[int] = None  # cap on model-fit epochs per call; None = patience only
+  model_score_chunk: int = 4096         # holdout score in chunks of this many rows, over filled slots only; 0 = all slots at once
   model_min_logvar: float = -10.0
   model_max_logvar: float = 0.5
 
@@ -362,7 +363,7 @@ def validate(config: Config) -> Config:
               "mm_num_values", "mm_model_samples"]
   for name in positive:
     need(getattr(c, name) >= 1, f"config field {name!r} must be >= 1, got {getattr(c, name)!r}")
-  for name in ("expert_size", "exploration_to_model_buffer", "initial_exploration_steps"):
+  for name in ("expert_size", "exploration_to_model_buffer", "initial_exploration_steps", "model_score_chunk"):
     need(getattr(c, name) >= 0, f"config field {name!r} must be >= 0, got {getattr(c, name)!r}")
   for name in ("model_lr", "sac_lr"):
     need(getattr(c, name) > 0, f"config field {name!r} must be > 0, got {getattr(c, name)!r}")

@@ -61,6 +61,33 @@ def validation_width(config, storage: int) -> int:
   return storage if config.validation_ratio == 0 else int(storage * config.validation_ratio) + 1
 
 
+def holdout_score(params: ensemble.Params, x_all: jax.Array, y_all: jax.Array, idx: jax.Array,
+                  count: jax.Array, chunk: int, min_logvar: float, max_logvar: float) -> jax.Array:
+  """Per-member MSE of the mean prediction over the rows ``idx[:count]`` of ``x_all``/``y_all``: ``(E,)``.
+
+  ``ensemble.mse_score`` over the validation slots, computed in ``ceil(count / chunk)`` chunks of
+  ``chunk`` slots (a loop with a dynamic trip count), so its cost follows the rows that hold data,
+  not the ring's storage. ``chunk == 0``: one pass over every slot of ``idx``, unused ones masked
+  (the same score up to float summation order; ``model_score_chunk`` in the config).
+  """
+  width = idx.shape[0]
+  if chunk == 0 or chunk >= width:
+    mask = jnp.arange(width) < count
+    return ensemble.mse_score(params, x_all[idx], y_all[idx], mask, min_logvar, max_logvar)
+  idx = jnp.concatenate([idx, jnp.zeros((-width % chunk,), idx.dtype)])
+
+  def one_chunk(i, total):
+    rows = jax.lax.dynamic_slice(idx, (i * chunk,), (chunk,))
+    mean, _ = ensemble.forward(params, x_all[rows], min_logvar, max_logvar)
+    per = jnp.mean((mean - y_all[rows]) ** 2, axis=-1)        # (E, chunk)
+    w = (i * chunk + jnp.arange(chunk) < count).astype(per.dtype)
+    return total + jnp.sum(per * w, axis=-1)
+
+  total = jax.lax.fori_loop(0, (count + chunk - 1) // chunk, one_chunk,
+                            jnp.zeros((params[0]["w"].shape[0],), jnp.float32))
+  return total / jnp.maximum(count, 1).astype(jnp.float32)
+
+
 # extra_loss(params, x, rows, valid, key) -> scalar: x the normalised inputs (E, B, in) of the
 # minibatch, rows (E, B) their row indices into the data ring, valid (B,) the real (non-padding)
 # minibatch slots, key a fresh PRNG key per minibatch.
@@ -133,8 +160,6 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   v_start = jnp.where(n_val > 0, n_train, 0)
   v_count = jnp.where(n_val > 0, n_val, n_train)
   v_idx = order[jnp.minimum(v_start + jnp.arange(v_max), storage - 1)]
-  v_mask = jnp.arange(v_max) < v_count
-  x_val, y_val = xn[v_idx], y_all[v_idx]
   # Bootstrap: per member, n_train rows of the training split drawn with replacement.
   boot = order[jax.random.randint(k_boot, (e, storage), 0, jnp.maximum(n_train, 1))]
 
@@ -142,7 +167,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   num_batches = (n_train + bsz - 1) // bsz
 
   def score(params):
-    return ensemble.mse_score(params, x_val, y_val, v_mask, lo, hi)
+    return holdout_score(params, xn, y_all, v_idx, v_count, config.model_score_chunk, lo, hi)
 
   def train_epoch(params, opt_state, key):
     positions = jnp.concatenate([random_order(key, n_train, storage), jnp.zeros((bsz,), jnp.int32)])
