@@ -75,6 +75,7 @@ def test_config_is_hashable_and_equal():
     (dict(sac_lr="fast"), "'sac_lr' must be a number"),
     (dict(sac_gamma=1.5), "'sac_gamma' must be in [0, 1]"),
     (dict(validation_ratio=1.0), "validation_ratio must be in [0, 1)"),
+    (dict(model_score_chunk=-1), "'model_score_chunk' must be >= 0"),
     (dict(sac_policy="beta"), "valid choices: gaussian, deterministic"),
     (dict(actor_state_source="x"), "valid choices: mixture, exploration, policy_buffer"),
     (dict(rollout_schedule=(5, 1, 1, 1)), "rollout_schedule"),
