@@ -127,8 +127,7 @@ def unit_functions(config):
     count = jnp.where(n_val > 0, n_val, data.size - n_val)  # as training.fit counts it
     x = model.normalizer(jnp.concatenate([data.data["obs"][idx], data.data["action"][idx]], axis=-1))
     y = ensemble.targets(data.data["obs"][idx], data.data["next_obs"][idx], data.data["reward"][idx])
-    val = training.holdout_score(model.params, x, y, jnp.arange(idx.shape[0]), count,
-                                 config.model_score_chunk, lo, hi)
+    val = training.holdout_score(model.params, x, y, count, config.model_score_chunk, lo, hi)
     # Feed the score back so the work is not dead code (a no-op on the parameters' values).
     params = jax.tree.map(lambda p: p + 0.0 * jnp.sum(val), model.params)
     return model.replace(params=params)

@@ -110,9 +110,9 @@ def test_holdout_score_chunked_matches_numpy(count):
     if i < len(params64) - 1:
       h = h / (1.0 + np.exp(-h))  # silu (mbrl-lib's swish)
   want = np.mean((h[..., : OBS + 1] - np.asarray(y, np.float64)[np.asarray(idx)[:count]]) ** 2, axis=(1, 2))
-  score = jax.jit(training.holdout_score, static_argnums=(5, 6, 7))
+  score = jax.jit(training.holdout_score, static_argnums=(4, 5, 6))
   for chunk in (0, 64, 100, 499, 500, 4096):
-    got = np.asarray(score(model.params, x, y, idx, jnp.int32(count), chunk, cfg.model_min_logvar,
+    got = np.asarray(score(model.params, x[idx], y[idx], jnp.int32(count), chunk, cfg.model_min_logvar,
                            cfg.model_max_logvar))
     np.testing.assert_allclose(got, want, rtol=2e-5, err_msg=f"chunk {chunk}")
 

@@ -61,25 +61,26 @@ def validation_width(config, storage: int) -> int:
   return storage if config.validation_ratio == 0 else int(storage * config.validation_ratio) + 1
 
 
-def holdout_score(params: ensemble.Params, x_all: jax.Array, y_all: jax.Array, idx: jax.Array,
-                  count: jax.Array, chunk: int, min_logvar: float, max_logvar: float) -> jax.Array:
-  """Per-member MSE of the mean prediction over the rows ``idx[:count]`` of ``x_all``/``y_all``: ``(E,)``.
+def holdout_score(params: ensemble.Params, x: jax.Array, y: jax.Array, count: jax.Array, chunk: int,
+                  min_logvar: float, max_logvar: float) -> jax.Array:
+  """Per-member MSE of the mean prediction over the first ``count`` of the validation rows ``x``/``y``: ``(E,)``.
 
-  ``ensemble.mse_score`` over the validation slots, computed in ``ceil(count / chunk)`` chunks of
-  ``chunk`` slots (a loop with a dynamic trip count), so its cost follows the rows that hold data,
-  not the ring's storage. ``chunk == 0``: one pass over every slot of ``idx``, unused ones masked
-  (the same score up to float summation order; ``model_score_chunk`` in the config).
+  ``ensemble.mse_score`` computed in ``ceil(count / chunk)`` contiguous chunks of ``chunk`` rows (a
+  loop with a dynamic trip count), so its cost follows the rows that hold data, not the ring's
+  storage. ``chunk == 0``: one pass over every row, unused ones masked (the same score up to float
+  summation order; ``model_score_chunk`` in the config).
   """
-  width = idx.shape[0]
+  width = x.shape[0]
   if chunk == 0 or chunk >= width:
-    mask = jnp.arange(width) < count
-    return ensemble.mse_score(params, x_all[idx], y_all[idx], mask, min_logvar, max_logvar)
-  idx = jnp.concatenate([idx, jnp.zeros((-width % chunk,), idx.dtype)])
+    return ensemble.mse_score(params, x, y, jnp.arange(width) < count, min_logvar, max_logvar)
+  pad = lambda a: jnp.concatenate([a, jnp.zeros((-width % chunk,) + a.shape[1:], a.dtype)])
+  x, y = pad(x), pad(y)
 
   def one_chunk(i, total):
-    rows = jax.lax.dynamic_slice(idx, (i * chunk,), (chunk,))
-    mean, _ = ensemble.forward(params, x_all[rows], min_logvar, max_logvar)
-    per = jnp.mean((mean - y_all[rows]) ** 2, axis=-1)        # (E, chunk)
+    xc = jax.lax.dynamic_slice_in_dim(x, i * chunk, chunk)
+    yc = jax.lax.dynamic_slice_in_dim(y, i * chunk, chunk)
+    mean, _ = ensemble.forward(params, xc, min_logvar, max_logvar)
+    per = jnp.mean((mean - yc) ** 2, axis=-1)                 # (E, chunk)
     w = (i * chunk + jnp.arange(chunk) < count).astype(per.dtype)
     return total + jnp.sum(per * w, axis=-1)
 
@@ -160,6 +161,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   v_start = jnp.where(n_val > 0, n_train, 0)
   v_count = jnp.where(n_val > 0, n_val, n_train)
   v_idx = order[jnp.minimum(v_start + jnp.arange(v_max), storage - 1)]
+  x_val, y_val = xn[v_idx], y_all[v_idx]  # gathered once per fit
   # Bootstrap: per member, n_train rows of the training split drawn with replacement.
   boot = order[jax.random.randint(k_boot, (e, storage), 0, jnp.maximum(n_train, 1))]
 
@@ -167,7 +169,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   num_batches = (n_train + bsz - 1) // bsz
 
   def score(params):
-    return holdout_score(params, xn, y_all, v_idx, v_count, config.model_score_chunk, lo, hi)
+    return holdout_score(params, x_val, y_val, v_count, config.model_score_chunk, lo, hi)
 
   def train_epoch(params, opt_state, key):
     positions = jnp.concatenate([random_order(key, n_train, storage), jnp.zeros((bsz,), jnp.int32)])
