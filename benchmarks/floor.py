@@ -122,9 +122,8 @@ def unit_functions(config):
   def model_epoch(state, model, key):
     data = state.replay  # not filled (measure_units): the holdout has the state's real size
     order = training.random_order(key, data.size, data.storage)
+    _, _, count = training.holdout_split(config, data.size)  # as training.fit counts it
     idx = order[:training.validation_width(config, data.storage)]
-    n_val = jnp.floor(data.size.astype(jnp.float32) * config.validation_ratio).astype(jnp.int32)
-    count = jnp.where(n_val > 0, n_val, data.size - n_val)  # as training.fit counts it
     x = model.normalizer(jnp.concatenate([data.data["obs"][idx], data.data["action"][idx]], axis=-1))
     y = ensemble.targets(data.data["obs"][idx], data.data["next_obs"][idx], data.data["reward"][idx])
     val = training.holdout_score(model.params, x, y, count, config.model_score_chunk, lo, hi)

@@ -130,3 +130,14 @@ def test_fit_same_with_chunked_and_full_holdout():
   assert np.array_equal(np.asarray(a.elites), np.asarray(b.elites))
   assert float(ma["model_train_epochs"]) == float(mb["model_train_epochs"])
   np.testing.assert_allclose(float(ma["model_best_val_score"]), float(mb["model_best_val_score"]), rtol=1e-5)
+
+
+@pytest.mark.parametrize("n,ratio", [(0, 0.2), (1, 0.2), (4, 0.2), (5, 0.2), (101, 0.2), (7, 0.0), (10, 0.35)])
+def test_holdout_split_counts(n, ratio):
+  """``holdout_split`` is spec §1.3's split: the last ⌊n·ratio⌋ shuffled rows are the holdout, and
+  an empty holdout scores the training rows (mbrl-lib), written here with Python integers."""
+  cfg = config(validation_ratio=ratio)
+  n_val = int(n * ratio)
+  want = (n - n_val, n - n_val, n_val) if n_val > 0 else (n, 0, n)
+  got = tuple(int(v) for v in training.holdout_split(cfg, jnp.int32(n)))
+  assert got == want

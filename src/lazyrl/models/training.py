@@ -61,6 +61,16 @@ def validation_width(config, storage: int) -> int:
   return storage if config.validation_ratio == 0 else int(storage * config.validation_ratio) + 1
 
 
+def holdout_split(config, n: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+  """Spec §1.3's split of the first ``n`` shuffled rows: ``(n_train, v_start, v_count)``.
+
+  The last ``⌊n·validation_ratio⌋`` rows are the holdout; when it is empty, mbrl-lib scores on the
+  training rows, so the validation rows are then ``[0, n_train)``."""
+  n_val = jnp.floor(jnp.asarray(n).astype(jnp.float32) * config.validation_ratio).astype(jnp.int32)
+  n_train = n - n_val
+  return n_train, jnp.where(n_val > 0, n_train, 0), jnp.where(n_val > 0, n_val, n_train)
+
+
 def holdout_score(params: ensemble.Params, x: jax.Array, y: jax.Array, count: jax.Array, chunk: int,
                   min_logvar: float, max_logvar: float) -> jax.Array:
   """Per-member MSE of the mean prediction over the first ``count`` of the validation rows ``x``/``y``: ``(E,)``.
@@ -152,14 +162,10 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   xn = normalizer(x_all)
 
   n = data.size
-  n_val = jnp.floor(n.astype(jnp.float32) * config.validation_ratio).astype(jnp.int32)
-  n_train = n - n_val
+  n_train, v_start, v_count = holdout_split(config, n)
   k_order, k_boot, k_epochs = jax.random.split(key, 3)
   order = random_order(k_order, n, storage)
-  # Validation rows (mbrl-lib evaluates on the training rows when the holdout is empty).
   v_max = validation_width(config, storage)
-  v_start = jnp.where(n_val > 0, n_train, 0)
-  v_count = jnp.where(n_val > 0, n_val, n_train)
   v_idx = order[jnp.minimum(v_start + jnp.arange(v_max), storage - 1)]
   x_val, y_val = xn[v_idx], y_all[v_idx]  # gathered once per fit
   # Bootstrap: per member, n_train rows of the training split drawn with replacement.
