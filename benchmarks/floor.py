@@ -21,7 +21,12 @@ unit                one iteration                                               
                     (policy sample, elite sample, termination, masked insert)
 ``env_step``        one real env step with the mean action (batch = seeds)      ``epoch_length``
 ``eval_step``       one evaluation step (batch = seeds × eval episodes)         ``episode_length``
+``mm_real_values``  LAMPS-MM only: V_k(s') of the data for the K value          ``model_fits``
+                    functions (once per fit, at the states' replay size)
 ==================  ==========================================================  =====================
+
+For LAMPS-MM (``--algo lamps-mm``) ``model_step`` includes the value-moment loss with all K
+slots of the ring filled (as from epoch K on), and ``mm_real_values`` is part of the floor.
 
 The floor of an epoch is Σ count × unit time, with the counts that epoch really had (from its
 metrics; :func:`floor_seconds`). ``iteration_time.py`` reports measured epoch time / floor. What
@@ -44,6 +49,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 UNITS = ("sac_update", "model_step", "model_epoch", "rollout_step", "env_step", "eval_step")
+MM_UNITS = ("mm_real_values",)  # LAMPS-MM's per-fit work (floor units of algo lamps-mm)
+
+
+def default_units(config) -> tuple[str, ...]:
+  """The floor's units for ``config``'s algorithm."""
+  return UNITS + (MM_UNITS if config.uses_mm_loss else ())
 # Timed ablations of ``sac_update`` (``--units``; not part of the floor): which part of the update
 # makes its cost grow with the seeds. ``sac_sample``: the batches alone; ``sac_critic``: batches +
 # critic gradient + its Adam step (the same critic step as the update's, bitwise); ``sac_adam``: the
@@ -74,9 +85,24 @@ def unit_functions(config):
   from lazyrl.data import replay
   from lazyrl.models import ensemble, training
 
+  from lazyrl.algorithms import mm
   spec, env, networks, update, _ = mbrl.components(config)
   lo, hi = config.model_min_logvar, config.model_max_logvar
   model_minibatch = training.make_minibatch_step(config)
+
+  def full_ring(state):
+    """LAMPS-MM's ring with every slot filled (the value term's cost from epoch K on)."""
+    return state.mm_values.replace(filled=jnp.ones_like(state.mm_values.filled))
+
+  def minibatch_step(state, key):
+    """The fit's minibatch step; LAMPS-MM's with its value term (V_k(s') as if precomputed)."""
+    if not config.uses_mm_loss:
+      return model_minibatch
+    k = config.mm_num_values
+    real = jnp.broadcast_to(state.replay.data["reward"], (k, state.replay.storage))  # not a constant
+    extra = mm.make_value_moment_loss(config, networks, spec.termination, full_ring(state),
+                                      state.replay, key, real=real)
+    return training.make_minibatch_step(config, extra)
 
   def sac_update(state, sac_state, key):
     batch, actor_batch, k_up = mbrl.sac_batches(config, state, key)
@@ -115,8 +141,8 @@ def unit_functions(config):
     x = jnp.concatenate([d["obs"], d["action"]], axis=-1)
     y = ensemble.targets(d["obs"], d["next_obs"], d["reward"])
     valid = jnp.ones((config.model_batch_size,), bool)
-    params, opt_state, _, _ = model_minibatch(model.params, model.opt_state, model.normalizer(x), y,
-                                              valid, rows, key)
+    params, opt_state, _, _ = minibatch_step(state, key)(model.params, model.opt_state,
+                                                         model.normalizer(x), y, valid, rows, key)
     return model.replace(params=params, opt_state=opt_state)
 
   def model_epoch(state, model, key):
@@ -157,6 +183,10 @@ def unit_functions(config):
     envs = jax.tree.map(lambda x: jnp.broadcast_to(x, (config.num_eval_episodes,) + x.shape), env_state)
     return jax.tree.map(lambda x: x[0], jax.vmap(one)(envs))
 
+  def mm_real_values(state, acc, key):
+    data = state.replay  # not filled (measure_units): rows [0, size) as a fit computes them
+    return acc + jnp.sum(mm.real_values(networks, full_ring(state), data, key)[:, 0])
+
   model = lambda st: st.model
   return {"sac_update": (sac_update, lambda st: st.sac, 200), "model_step": (model_step, model, 200),
           "model_epoch": (model_epoch, model, 20),
@@ -165,16 +195,18 @@ def unit_functions(config):
           "eval_step": (eval_step, lambda st: st.env_state, 200),
           "sac_sample": (sac_sample, lambda st: jnp.float32(0), 200),
           "sac_critic": (sac_critic, lambda st: st.sac, 200), "sac_adam": (sac_adam, lambda st: st.sac, 200),
-          "sac_polyak": (sac_polyak, lambda st: st.sac, 200)}
+          "sac_polyak": (sac_polyak, lambda st: st.sac, 200),
+          "mm_real_values": (mm_real_values, lambda st: jnp.float32(0), 5)}
 
 
-def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) -> dict[str, dict]:
+def measure_units(config, states, reps: int = 5, units=None, log=sys.stderr) -> dict[str, dict]:
   """Times every unit on ``states`` (the vmapped initial states of the seeds).
 
   Returns ``{unit: {"per_iteration_s", "compile_s", "iterations", "times_s"}}``: the median over
   ``reps`` runs of the scan, divided by its iteration count.
   """
   from lazyrl.jax_utils import matmul_precision  # pylint: disable=import-outside-toplevel
+  units = default_units(config) if units is None else units
   seeds = int(states.env_steps.shape[0])
   unfilled_replay = states.replay
   states = states.replace(sac_buffer=jax.vmap(_filled)(states.sac_buffer),
@@ -186,7 +218,7 @@ def measure_units(config, states, reps: int = 5, units=UNITS, log=sys.stderr) ->
     fn, pick, iters = fns[name]
     # model_epoch's work follows the data the fit really holds (its holdout score runs over the
     # filled validation slots): timed at the given states' replay size, not the ring's capacity.
-    unit_states = states.replace(replay=unfilled_replay) if name == "model_epoch" else states
+    unit_states = states.replace(replay=unfilled_replay) if name in ("model_epoch", "mm_real_values") else states
 
     def run(states, carry, key, fn=fn, iters=iters):
       def body(c, k):
@@ -222,9 +254,12 @@ def epoch_counts(config, metrics) -> dict[str, float]:
     n_train = mean("replay_size") * (1 - config.validation_ratio) if "replay_size" in metrics else 0.0
     model_epochs = fits * mean("model_train_epochs")
     minibatches = model_epochs * np.ceil(n_train / config.model_batch_size)
-  return {"sac_update": mean("sac_updates"), "model_step": minibatches, "model_epoch": model_epochs,
-          "rollout_step": fits * mean("rollout_length"), "env_step": float(config.epoch_length),
-          "eval_step": float(config.episode_length)}
+  counts = {"sac_update": mean("sac_updates"), "model_step": minibatches, "model_epoch": model_epochs,
+            "rollout_step": fits * mean("rollout_length"), "env_step": float(config.epoch_length),
+            "eval_step": float(config.episode_length)}
+  if config.uses_mm_loss:
+    counts["mm_real_values"] = fits
+  return counts
 
 
 def floor_seconds(units: dict[str, dict], counts: dict[str, float]) -> tuple[float, dict[str, float]]:
@@ -246,8 +281,9 @@ def main(argv=None) -> int:
   p.add_argument("--algo", default="lamps", choices=ALGOS)
   p.add_argument("--seeds", type=int, nargs="+", default=[1, 5])
   p.add_argument("--reps", type=int, default=5, help="timed runs per unit (median reported)")
-  p.add_argument("--units", nargs="+", default=list(UNITS), choices=UNITS + SAC_PARTS,
-                 help="units to time (default: the floor's six; the sac_* ablations split sac_update)")
+  p.add_argument("--units", nargs="+", default=None, choices=UNITS + MM_UNITS + SAC_PARTS,
+                 help="units to time (default: the floor's six, lamps-mm also mm_real_values; the "
+                      "sac_* ablations split sac_update)")
   p.add_argument("--tag", default="", help="suffix for the result file name")
   p.add_argument("--exploration", default="random", help="'default', 'random' or a path")
   p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -266,7 +302,7 @@ def main(argv=None) -> int:
   dev = iteration_time.device_name()
   for seeds in args.seeds:
     states = runner.init_seeds(config, runner.seed_keys(range(seeds)), exploration)
-    units = measure_units(config, states, args.reps, units=tuple(args.units))
+    units = measure_units(config, states, args.reps, units=tuple(args.units) if args.units else None)
     r = {"device": dev, "env": args.env, "algo": args.algo, "seeds": seeds, "units": units,
          "overrides": args.set, "exploration": source, "jax_version": jax.__version__,
          "commit": iteration_time.commit()}

@@ -244,3 +244,26 @@ def test_seeds_scaling_table_ratios_out_of_memory_and_commits(tmp_path, capsys):
   assert seeds_scaling.main(["--env", "ant", "--device", "h100", "--results", str(tmp_path)]) == 2
   err = capsys.readouterr().err
   assert "not valid JSON" in err and len(err.strip().splitlines()) == 1
+
+
+def test_lamps_mm_floor_units_and_fit_benchmark(tmp_path):
+  """LAMPS-MM's floor has the per-fit value targets (counted once per fit) and times its model
+  step with the value term; ``mm_fit_time.py`` times both fits for exactly the asked model epochs."""
+  import mm_fit_time  # noqa: E402
+  mm_cfg, lamps_cfg = tiny_config("pointmaze", "lamps-mm"), tiny_config("pointmaze", "lamps")
+  assert floor.default_units(mm_cfg) == floor.UNITS + ("mm_real_values",)
+  assert floor.default_units(lamps_cfg) == floor.UNITS
+  metrics = dict(model_fits=np.array([2.0]), model_minibatches=np.array([6.0]), model_epochs=np.array([3.0]),
+                 sac_updates=np.array([10.0]), rollout_length=np.array([1.0]))
+  assert floor.epoch_counts(mm_cfg, metrics)["mm_real_values"] == 2.0
+  assert "mm_real_values" not in floor.epoch_counts(lamps_cfg, metrics)
+  assert floor.main(["--env", "pointmaze", "--algo", "lamps-mm", "--seeds", "1", "--reps", "1", "--units",
+                     "model_step", "mm_real_values", "--out", str(tmp_path), "--tag", "mm"] + TINY_SET) == 0
+  r = json.load(open(tmp_path / "floor_pointmaze_lamps-mm_1seeds_cpu_mm.json"))
+  assert set(r["units"]) == {"model_step", "mm_real_values"}
+  assert mm_fit_time.main(["--env", "pointmaze", "--rows", "64", "--model-epochs", "2", "--reps", "1",
+                           "--out", str(tmp_path)] + TINY_SET) == 0
+  r = json.load(open(tmp_path / "mm_fit_pointmaze_cpu.json"))
+  assert r["per_fit_value_targets"] and r["lamps"]["model_epochs"] == r["lamps_mm"]["model_epochs"] == 2
+  assert r["mm_over_lamps"] == r["lamps_mm"]["fit_s"] / r["lamps"]["fit_s"] > 0
+  assert mm_fit_time.main(["--env", "pointmaze", "--set", "mm_weight=0", "--out", str(tmp_path)]) == 2

@@ -78,6 +78,7 @@ def test_config_is_hashable_and_equal():
     (dict(model_score_chunk=-1), "'model_score_chunk' must be >= 0"),
     (dict(sac_policy="beta"), "valid choices: gaussian, deterministic"),
     (dict(actor_state_source="x"), "valid choices: mixture, exploration, policy_buffer"),
+    (dict(mm_value_sampling="some"), "mm_value_sampling 'some' is invalid; valid choices: all, one"),
     (dict(rollout_schedule=(5, 1, 1, 1)), "rollout_schedule"),
     (dict(backend="warp"), "valid choices"),
     (dict(matmul_precision="tf32"), "matmul_precision 'tf32' is invalid; valid choices: default, float32, tensorfloat32, bfloat16"),

@@ -85,7 +85,8 @@ def test_lamps_mm_epochs_ring_and_one_trace():
 
 def test_value_moment_loss_against_numpy():
   """mm.make_value_moment_loss on a 1-member, 1-layer 'ensemble' and a linear deterministic-like value."""
-  cfg = tiny_config(ENV, "lamps-mm", mm_num_values=3, mm_weight=0.5, mm_model_samples=2)
+  cfg = tiny_config(ENV, "lamps-mm", mm_num_values=3, mm_weight=0.5, mm_model_samples=2,
+                    mm_value_sampling="all")
   networks = Networks(4, 2, 16, deterministic=True)
   obs_size, act_size = networks.obs_size, networks.action_size
   key = jax.random.PRNGKey(0)
@@ -106,7 +107,7 @@ def test_value_moment_loss_against_numpy():
   rows = jnp.array([[0, 1, 2, 3], [4, 5, 0, 1]])
   valid = jnp.array([True, True, True, False])
   x = jax.random.normal(jax.random.PRNGKey(2), (2, 4, obs_size + act_size))
-  loss_fn = mm.make_value_moment_loss(cfg, networks, lambda o: o[0] > 2.5, ring, data)
+  loss_fn = mm.make_value_moment_loss(cfg, networks, lambda o: o[0] > 2.5, ring, data, jax.random.PRNGKey(4))
   k = jax.random.PRNGKey(3)
   got = float(jax.jit(loss_fn)(params, x, rows, valid, k))
   # Reference: the same draws (eps from the same key split), values by the deterministic actor.
@@ -160,10 +161,72 @@ def test_value_moment_loss_gaussian_policy():
 
   @jax.jit
   def value_and_grad(ring):
-    fn = mm.make_value_moment_loss(cfg, networks, lambda s: jnp.bool_(False), ring, data)
+    fn = mm.make_value_moment_loss(cfg, networks, lambda s: jnp.bool_(False), ring, data, jax.random.PRNGKey(4))
     return jax.value_and_grad(lambda p: fn(p, x, rows, valid, k))(params)
 
   zero, _ = value_and_grad(empty)
   loss, g = value_and_grad(full)
   assert float(zero) == 0.0 and np.isfinite(float(loss)) and float(loss) > 0
   assert any(np.abs(np.asarray(l)).sum() > 0 for l in jax.tree.leaves(g))
+
+
+def _deterministic_ring_and_data(num_values=3, filled=2, n=11, storage=16):
+  networks = Networks(4, 2, 16, deterministic=True)
+  o, a = networks.obs_size, networks.action_size
+  actor0, critic0 = networks.init(jax.random.PRNGKey(0))
+  ring = mm.init_ring(num_values, actor0, critic0)
+  for i in range(filled):
+    ring = mm.push(ring, jnp.int32(i), *networks.init(jax.random.PRNGKey(10 + i)), jnp.float32(0.0))
+  rng = np.random.default_rng(0)
+  data = replay.add_batch(replay.init(storage, replay.transition_spec(o, a)), dict(
+      obs=rng.normal(size=(n, o)), action=rng.uniform(-1, 1, (n, a)), reward=rng.normal(size=n),
+      next_obs=rng.normal(size=(n, o)), done=rng.uniform(size=n) < 0.3))
+  return networks, ring, data
+
+
+def test_real_values_chunks_match_direct_values():
+  """real_values = (1 − done)·V_k(s') of every filled row for every slot, for chunks that do and do
+  not divide the filled size (and exceed it); rows past ``size`` are 0."""
+  networks, ring, data = _deterministic_ring_and_data()
+  nxt, done = np.asarray(data.data["next_obs"]), np.asarray(data.data["done"])
+  want = np.zeros((3, 16))
+  for k in range(3):
+    a = jax.tree.map(lambda x: x[k], ring.actor_params)
+    c = jax.tree.map(lambda x: x[k], ring.critic_params)
+    v = np.asarray(jnp.min(networks.q_values(c, nxt, networks.mean_action(a, nxt)), -1))
+    want[k, :11] = np.where(done[:11], 0.0, v[:11])
+  for chunk in (1, 4, 5, 11, 64):
+    got = jax.jit(mm.real_values, static_argnums=(0, 4))(networks, ring, data, jax.random.PRNGKey(1), chunk)
+    np.testing.assert_allclose(np.asarray(got), want, rtol=1e-6, atol=1e-6, err_msg=f"chunk {chunk}")
+
+
+def test_one_value_sampling_is_an_unbiased_estimate_of_all():
+  """mm_value_sampling="one": each minibatch's loss is one filled slot's term (so its mean over keys
+  is the "all" loss); with one slot filled it equals "all"; an empty ring gives 0."""
+  networks, ring, data = _deterministic_ring_and_data()
+  params = ensemble.init_params(jax.random.PRNGKey(1), 2, 6, 5, 8, 1)
+  rows = jnp.array([[0, 1, 2, 3], [4, 5, 6, 10]])
+  valid = jnp.array([True, True, True, False])
+  x = jax.random.normal(jax.random.PRNGKey(2), (2, 4, 6))
+  kw = dict(mm_num_values=3, mm_weight=0.5)
+
+  def losses(sampling, r, keys):
+    cfg = tiny_config(ENV, "lamps-mm", mm_value_sampling=sampling, **kw)
+    fn = mm.make_value_moment_loss(cfg, networks, lambda o: o[0] > 2.5, r, data, jax.random.PRNGKey(4))
+    return np.asarray(jax.jit(jax.vmap(lambda k: fn(params, x, rows, valid, k)))(keys))
+
+  keys = jax.random.split(jax.random.PRNGKey(7), 400)
+  # per-slot terms: "all" over a ring holding only slot k (the draws s'' share the key's eps)
+  per_slot = []
+  for k in range(2):
+    only = ring.replace(filled=jnp.arange(3) == k)
+    per_slot.append(losses("all", only, keys))
+    np.testing.assert_allclose(losses("one", only, keys), per_slot[-1], rtol=1e-6)
+  one, every = losses("one", ring, keys), losses("all", ring, keys)
+  np.testing.assert_allclose(every, (per_slot[0] + per_slot[1]) / 2, rtol=1e-5)
+  picked_0 = np.isclose(one, per_slot[0], rtol=1e-6)
+  assert np.all(picked_0 | np.isclose(one, per_slot[1], rtol=1e-6))  # always one filled slot's term
+  assert 0.4 < picked_0.mean() < 0.6                                  # uniformly over the 2 filled
+  assert float(np.max(np.abs(per_slot[0] - per_slot[1]))) > 1e-3       # the test can tell them apart
+  empty = ring.replace(filled=jnp.zeros(3, bool))
+  assert np.all(losses("one", empty, keys[:4]) == 0.0)

@@ -37,6 +37,7 @@ from lazyrl.errors import LazyRLError
 ALGOS = ("lamps", "mbpo", "mbpo-sysid", "mbpo-sysid-2x", "lamps-mm")
 SAC_POLICIES = ("gaussian", "deterministic")
 ACTOR_STATE_SOURCES = ("mixture", "exploration", "policy_buffer")
+MM_VALUE_SAMPLINGS = ("all", "one")  # LAMPS-MM: value functions evaluated per model minibatch
 SYSID_PRESETS = ("paper", "repo")
 # What ``check_finite`` watches inside the compiled epoch; bit i of the ``nonfinite`` metric is
 # quantity i (lazyrl.algorithms.mbrl.fault_names decodes it).
@@ -123,6 +124,7 @@ class Config:
   mm_num_values: int = 5                # K: value functions of the last K epochs (FTRL aggregate)
   mm_weight: float = 1.0                # weight of the value-moment loss; 0 = LAMPS exactly
   mm_model_samples: int = 1             # reparameterised s'' draws per (row, member) inside |·|
+  mm_value_sampling: str = "one"        # per minibatch: "one" filled V_k drawn uniformly, or "all" (exact mean)
 
   # ---- derived quantities -------------------------------------------------------------------
   @property
@@ -353,6 +355,8 @@ def validate(config: Config) -> Config:
   need(c.sysid_preset in SYSID_PRESETS, f"sysid_preset must be one of {', '.join(SYSID_PRESETS)}")
   need(c.sac_policy in SAC_POLICIES,
        f"sac_policy {c.sac_policy!r} is invalid; valid choices: {', '.join(SAC_POLICIES)}")
+  need(c.mm_value_sampling in MM_VALUE_SAMPLINGS,
+       f"mm_value_sampling {c.mm_value_sampling!r} is invalid; valid choices: {', '.join(MM_VALUE_SAMPLINGS)}")
   need(c.actor_state_source in ACTOR_STATE_SOURCES,
        f"actor_state_source {c.actor_state_source!r} is invalid; valid choices: {', '.join(ACTOR_STATE_SOURCES)}")
   positive = ["num_steps", "epoch_length", "episode_length", "num_eval_episodes", "ensemble_size",

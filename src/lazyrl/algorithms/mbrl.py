@@ -260,7 +260,8 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
   key, k_fit, k_coin, k_start, k_nu, k_roll = jax.random.split(state.key, 6)
   extra = None
   if config.uses_mm_loss:  # LAMPS-MM: value-moment loss over the ring of past value functions
-    extra = mm.make_value_moment_loss(config, networks, spec.termination, state.mm_values, state.replay)
+    extra = mm.make_value_moment_loss(config, networks, spec.termination, state.mm_values, state.replay,
+                                      jax.random.fold_in(k_fit, 1))  # the fit's own stream is k_fit's
   model, fit_metrics = training.fit(config, state.model, state.replay, k_fit, extra_loss=extra)
   model = model.replace(params=_inject(config, state.epoch, "model_params", model.params))
   fit_metrics = _inject(config, state.epoch, "model_loss", fit_metrics)
