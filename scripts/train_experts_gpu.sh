@@ -5,6 +5,10 @@
 #
 # All five trainings run at once, as five processes sharing the GPU (each gets 17% of its memory):
 # their XLA compiles overlap on the host's cores and their small MJX kernels interleave on the GPU.
+# LAZYRL_EXPERT_SEQUENTIAL=1 trains them one after another instead, each alone on the GPU (75% of
+# its memory; the shared mode crashed halfcheetah and walker2d in Brax's evaluator on 2026-12-14),
+# each process killed at its budget + LAZYRL_EXPERT_GRACE_SECONDS (150); run it under
+# scripts/detached.sh when the sum of the budgets exceeds one device call.
 # Each stops at its own wall-clock budget (minutes below, times SCALE), at the first evaluation after
 # which another epoch would overrun it; every evaluation (128 deterministic episodes, Brax's
 # evaluator) checkpoints the policy, so a run cut short still leaves its latest expert.
@@ -29,10 +33,13 @@ rm -rf "$SNAP" && mkdir -p "$SNAP" && cp -r src/lazyrl "$SNAP/lazyrl"
 echo '"""lazyrl (frozen copy for the expert campaign)."""' >"$SNAP/lazyrl/__init__.py"
 export PYTHONPATH="$SNAP${PYTHONPATH:+:$PYTHONPATH}"
 LOG="$OUTDIR/log.txt"
-export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.17}
+SEQUENTIAL=${LAZYRL_EXPERT_SEQUENTIAL:-0}
+GRACE=${LAZYRL_EXPERT_GRACE_SECONDS:-150}
+if [ "$SEQUENTIAL" = 1 ]; then DEFAULT_FRACTION=0.75; else DEFAULT_FRACTION=0.17; fi
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$DEFAULT_FRACTION}
 
 {
-  echo "== $(date -u +%FT%TZ) campaign start: envs=[$ENVS] scale=$SCALE"
+  echo "== $(date -u +%FT%TZ) campaign start: envs=[$ENVS] scale=$SCALE sequential=$SEQUENTIAL"
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 || true
   python3 -c "import jax, brax, mujoco; print('jax', jax.__version__, 'brax', brax.__version__, 'mujoco', mujoco.__version__, jax.devices())" 2>&1 | grep -v -i warp
   python3 -m pip list 2>/dev/null | grep -i -E '^(tensorstore|protobuf|msgpack|scipy) ' || true
@@ -44,20 +51,26 @@ pack() {  # atomic refresh of OUTDIR/experts.tar
 ( while sleep 20; do pack; done ) &
 PACKER=$!
 
+train_one() {  # train_one ENV MINUTES HARD_SECONDS: one Brax-PPO training, its lines tagged [ENV]
+  timeout -s INT "$3" python3 scripts/make_exploration.py --env "$1" --train-only --expert-out "$WORK/$1" \
+    --minutes "$2" --seed 0 --overwrite ${LAZYRL_EXPERT_EXTRA:-} 2>&1 \
+    | grep --line-buffered -v -i -E 'warp|warnings.warn|not actively being maintained|deprecat' \
+    | sed -u "/^\[$1\]/! s/^/[$1] /"
+}
+tail -n +1 -f "$LOG" --pid=$$ &
+TAILER=$!
 PIDS=()
 for env in $ENVS; do
   m=$(python3 -c "print(round(${MINUTES[$env]} * $SCALE, 3))")
-  (
-    timeout -s INT "$HARD" python3 scripts/make_exploration.py --env "$env" --train-only --expert-out "$WORK/$env" \
-      --minutes "$m" --seed 0 --overwrite ${LAZYRL_EXPERT_EXTRA:-} 2>&1 \
-      | grep --line-buffered -v -i -E 'warp|warnings.warn|not actively being maintained|deprecat' \
-      | sed -u "/^\[$env\]/! s/^/[$env] /"
-  ) >>"$LOG" &
-  PIDS+=($!)
+  if [ "$SEQUENTIAL" = 1 ]; then
+    echo "== $(date -u +%FT%TZ) $env: $m minutes alone" >>"$LOG"
+    train_one "$env" "$m" "$(python3 -c "print(int($m * 60 + $GRACE))")" >>"$LOG"
+  else
+    train_one "$env" "$m" "$HARD" >>"$LOG" &
+    PIDS+=($!)
+  fi
 done
-tail -n +1 -f "$LOG" --pid=$$ &
-TAILER=$!
-for p in "${PIDS[@]}"; do wait "$p"; done
+for p in ${PIDS[@]+"${PIDS[@]}"}; do wait "$p"; done
 kill "$PACKER" 2>/dev/null
 pack
 echo "== $(date -u +%FT%TZ) campaign done" >>"$LOG"

@@ -78,3 +78,36 @@ def test_gpu_bench_call_runs_iteration_time_or_floor_per_env(tmp_path):
     assert len(args) == len(want)
     for got, w in zip(args, want):
       assert got.startswith(w), (got, w)
+
+
+def test_train_experts_gpu_sequential_trains_one_env_at_a_time(tmp_path):
+  """scripts/train_experts_gpu.sh with LAZYRL_EXPERT_SEQUENTIAL=1: the trainings run one after
+  another (each ends before the next starts), with the scaled budgets and 75% of the GPU memory
+  each; the default runs them at once at 17% (python3 stubbed: arithmetic passes through)."""
+  import sys
+  stub = tmp_path / "bin"
+  stub.mkdir()
+  events = tmp_path / "events.txt"
+  (stub / "python3").write_text(
+      '#!/bin/sh\nif [ "$1" = "-c" ]; then exec "%s" "$@"; fi\n[ "$1" = "-m" ] && exit 0\n'
+      'echo "start $3 $8 $XLA_PYTHON_CLIENT_MEM_FRACTION" >> "%s"\nsleep 0.5\necho "end $3" >> "%s"\n'
+      % (sys.executable, events, events))
+  (stub / "python3").chmod(0o755)
+  script = os.path.join(ROOT, "scripts", "train_experts_gpu.sh")
+  env = dict(os.environ, PATH=f"{stub}:{os.environ['PATH']}", LAZYRL_EXPERT_WORK=str(tmp_path / "w"),
+             LAZYRL_EXPERT_ENVS="hopper walker2d")
+  env.pop("XLA_PYTHON_CLIENT_MEM_FRACTION", None)
+  for seq, want in (("1", ["start hopper 3.0 0.75", "end hopper", "start walker2d 3.2 0.75", "end walker2d"]),
+                    ("0", None)):
+    events.unlink(missing_ok=True)
+    r = subprocess.run(["bash", script, str(tmp_path / f"out{seq}"), "0.5"], env=dict(env, LAZYRL_EXPERT_SEQUENTIAL=seq),
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    lines = events.read_text().splitlines()
+    if want:
+      assert lines == want
+      assert "hopper: 3.0 minutes alone" in (tmp_path / f"out{seq}" / "log.txt").read_text()
+    else:  # at once: both start before either ends
+      assert [l.split()[0] for l in lines] == ["start", "start", "end", "end"], lines
+      assert all(l.endswith("0.17") for l in lines if l.startswith("start"))
+    assert (tmp_path / f"out{seq}" / "experts.tar").exists()
