@@ -48,7 +48,7 @@ export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM
 pack() {  # atomic refresh of OUTDIR/experts.tar
   tar -C "$WORK" --exclude=./.src -cf "$OUTDIR/.experts.tar.tmp" . 2>/dev/null && mv -f "$OUTDIR/.experts.tar.tmp" "$OUTDIR/experts.tar"
 }
-( while sleep 20; do pack; done ) &
+( while sleep 20; do pack; done ) >/dev/null 2>&1 &  # holds none of the caller's pipes
 PACKER=$!
 
 train_one() {  # train_one ENV MINUTES HARD_SECONDS: one Brax-PPO training, its lines tagged [ENV]
