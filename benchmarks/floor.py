@@ -50,17 +50,17 @@ sys.path.insert(0, HERE)
 
 UNITS = ("sac_update", "model_step", "model_epoch", "rollout_step", "env_step", "eval_step")
 MM_UNITS = ("mm_real_values",)  # LAMPS-MM's per-fit work (floor units of algo lamps-mm)
-
-
-def default_units(config) -> tuple[str, ...]:
-  """The floor's units for ``config``'s algorithm."""
-  return UNITS + (MM_UNITS if config.uses_mm_loss else ())
 # Timed ablations of ``sac_update`` (``--units``; not part of the floor): which part of the update
 # makes its cost grow with the seeds. ``sac_sample``: the batches alone; ``sac_critic``: batches +
 # critic gradient + its Adam step (the same critic step as the update's, bitwise); ``sac_adam``: the
 # Adam steps of critic and actor alone (the parameters as gradients); ``sac_polyak``: the target
 # update alone.
 SAC_PARTS = ("sac_sample", "sac_critic", "sac_adam", "sac_polyak")
+
+
+def default_units(config) -> tuple[str, ...]:
+  """The floor's units for ``config``'s algorithm."""
+  return UNITS + (MM_UNITS if config.uses_mm_loss else ())
 
 
 def device_slug(dev: str) -> str:
@@ -81,11 +81,10 @@ def unit_functions(config):
   """
   import optax
   from lazyrl.agents import sac
-  from lazyrl.algorithms import mbrl
+  from lazyrl.algorithms import mbrl, mm
   from lazyrl.data import replay
   from lazyrl.models import ensemble, training
 
-  from lazyrl.algorithms import mm
   spec, env, networks, update, _ = mbrl.components(config)
   lo, hi = config.model_min_logvar, config.model_max_logvar
   model_minibatch = training.make_minibatch_step(config)

@@ -136,8 +136,7 @@ def make_value_moment_loss(config, networks, termination, ring: ValueRing, data:
     if config.mm_value_sampling == "one":  # one filled V_k, uniformly (none filled: weight 0)
       k_pick, k_one = jax.random.split(k_v)
       any_filled = jnp.any(ring.filled)
-      logits = jnp.where(ring.filled, 0.0, -jnp.inf)
-      slot = jnp.where(any_filled, jax.random.categorical(k_pick, jnp.where(any_filled, logits, 0.0)), 0)
+      slot = jax.random.categorical(k_pick, jnp.where(ring.filled | ~any_filled, 0.0, -jnp.inf))
       pick = lambda tree: jax.tree.map(lambda leaf: leaf[slot], tree)
       per_member = one_value(pick(ring.actor_params), pick(ring.critic_params), ring.alpha[slot],
                              real_all[slot], k_one) * any_filled.astype(jnp.float32)
