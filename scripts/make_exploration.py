@@ -8,7 +8,7 @@
   python scripts/make_exploration.py --env ant --check ant.npz               # validate a dataset
   python scripts/make_exploration.py --env pointmaze --out maze.npz          # D4RL-style maze data
 
-Experts are trained with Brax's PPO (``brax.training.agents.ppo``) on lazyrl's env (MJX backend,
+Experts are trained with Brax's PPO or SAC (``brax.training.agents.ppo``/``.sac``, ``--trainer``) on lazyrl's env (MJX backend,
 lazyrl's observation truncation, episode_length 1000, action_repeat 1). Bad input (unknown env, bad
 flag value, corrupted or truncated expert/dataset, a dataset of another env or layout, an existing
 output without --overwrite) prints one line and exits with code 2; nothing is overwritten.
@@ -55,12 +55,18 @@ def parse_args(argv):
   p.add_argument("--minutes", type=positive_float("--minutes"), default=None,
                  help="wall-clock training budget (stops at the first evaluation that would overrun it)")
   p.add_argument("--timesteps", type=int_at_least("--timesteps", 1), default=None,
-                 help="maximum training env steps (default: the env's PPO preset, 50M)")
+                 help="maximum training env steps (default: the env's preset, PPO 50M, SAC 6.5M)")
   p.add_argument("--num-envs", type=int_at_least("--num-envs", 1), default=None, help="parallel training envs (preset by env)")
+  p.add_argument("--trainer", default=None,
+                 help="Brax trainer: ppo (brax.training.agents.ppo) or sac (brax.training.agents.sac); "
+                      "default: the env's (experts.DEFAULT_TRAINER: sac for hopper and walker2d, else ppo)")
   p.add_argument("--ppo-overrides", metavar="JSON", default=None,
                  help='JSON object of brax ppo.train arguments to override, e.g. \'{"num_envs": 1024}\'')
+  p.add_argument("--sac-overrides", metavar="JSON", default=None,
+                 help='JSON object of brax sac.train arguments to override, e.g. \'{"num_envs": 32, '
+                      '"batch_size": 256, "grad_updates_per_step": 16}\' (the CPU setting)')
   p.add_argument("--epoch-steps", type=int_at_least("--epoch-steps", 1), default=None,
-                 help="env steps between evaluations/checkpoints (default 5 PPO iterations)")
+                 help="env steps between evaluations/checkpoints (default: 5 PPO iterations; SAC 25000)")
   p.add_argument("--eval-episodes", type=int_at_least("--eval-episodes", 1), default=None,
                  help="evaluation episodes, >= 10 (default 128 after training, 10 for --expert)")
   p.add_argument("--backend", default="mjx", help="Brax backend (default mjx, what lazyrl trains on)")
@@ -82,24 +88,31 @@ def _check_new_file(path: str, overwrite: bool, what: str) -> None:
     raise UsageError(f"{what} {path!r}: {parent!r} is not a directory")
 
 
-def _ppo_overrides(args) -> dict | None:
+def _trainer_overrides(args, trainer: str) -> dict | None:
+  """The --ppo-overrides / --sac-overrides JSON of ``trainer`` (checked against its ``train``
+  signature) plus --num-envs."""
   import inspect  # pylint: disable=import-outside-toplevel
-  out = {}
-  if args.ppo_overrides:
+  import importlib  # pylint: disable=import-outside-toplevel
+  other = "sac" if trainer == "ppo" else "ppo"
+  if getattr(args, f"{other}_overrides"):
+    raise UsageError(f"--{other}-overrides applies to --trainer {other}, not {trainer}")
+  raw, flag, out = getattr(args, f"{trainer}_overrides"), f"--{trainer}-overrides", {}
+  if raw:
     try:
-      out = json.loads(args.ppo_overrides)
+      out = json.loads(raw)
     except json.JSONDecodeError:
-      raise UsageError(f"--ppo-overrides is not valid JSON: {args.ppo_overrides!r}") from None
+      raise UsageError(f"{flag} is not valid JSON: {raw!r}") from None
     if not isinstance(out, dict):
-      raise UsageError("--ppo-overrides must be a JSON object")
-    from brax.training.agents.ppo import train as ppo  # pylint: disable=import-outside-toplevel
-    allowed = set(inspect.signature(ppo.train).parameters) - {
+      raise UsageError(f"{flag} must be a JSON object")
+    train = importlib.import_module(f"brax.training.agents.{trainer}.train").train
+    allowed = set(inspect.signature(train).parameters) - {
         "environment", "progress_fn", "policy_params_fn", "seed", "num_evals", "eval_env",
         "num_eval_envs", "deterministic_eval", "network_factory", "wrap_env_fn",
-        "randomization_fn", "episode_length", "action_repeat", "wrap_env"}
+        "randomization_fn", "episode_length", "action_repeat", "wrap_env", "checkpoint_logdir",
+        "restore_checkpoint_path", "save_checkpoint_path", "restore_params", "restore_value_fn"}
     bad = sorted(set(out) - allowed)
     if bad:
-      raise UsageError(f"--ppo-overrides: unknown or fixed ppo.train arguments {bad}")
+      raise UsageError(f"{flag}: unknown or fixed {trainer}.train arguments {bad}")
   if args.num_envs:
     out["num_envs"] = args.num_envs
   return out or None
@@ -145,11 +158,15 @@ def main(argv=None) -> int:
       raise UsageError(f"env {args.env!r} has no expert recipe; choices: {', '.join(experts.EXPERT_ENVS)}")
     training = args.expert is None
     if not training and (args.train_only or args.expert_out or args.minutes or args.timesteps
-                         or args.num_envs or args.ppo_overrides or args.epoch_steps
-                         or args.mjx_solver != "brax"):
-      raise UsageError("--train-only/--expert-out/--minutes/--timesteps/--num-envs/--ppo-overrides/"
-                       "--epoch-steps/--mjx-solver only apply when training (without --expert)")
-    overrides = _ppo_overrides(args) if training else None
+                         or args.num_envs or args.ppo_overrides or args.sac_overrides
+                         or args.epoch_steps or args.trainer or args.mjx_solver != "brax"):
+      raise UsageError("--train-only/--expert-out/--minutes/--timesteps/--num-envs/--trainer/"
+                       "--ppo-overrides/--sac-overrides/--epoch-steps/--mjx-solver only apply when "
+                       "training (without --expert)")
+    trainer = args.trainer or experts.DEFAULT_TRAINER.get(args.env, "ppo")
+    if trainer not in experts.TRAINERS:
+      raise UsageError(f"unknown --trainer {trainer!r}; valid choices: {', '.join(experts.TRAINERS)}")
+    overrides = _trainer_overrides(args, trainer) if training else None
     if args.train_only and args.out:
       raise UsageError("--train-only collects no dataset; drop --out")
     if not args.train_only and not args.out:
@@ -178,7 +195,7 @@ def main(argv=None) -> int:
           args.env, seed=args.seed, minutes=args.minutes, num_timesteps=args.timesteps,
           backend=args.backend, overrides=overrides, eval_episodes=args.eval_episodes or 128,
           epoch_steps=args.epoch_steps, checkpoint_fn=checkpoint, command=command,
-          mjx_solver=args.mjx_solver)
+          mjx_solver=args.mjx_solver, trainer=trainer)
       experts.save_expert(expert_out, params, desc)
       ev = desc["evaluation"]
       print(f"expert {args.env}: return {ev['return_mean']:.1f} ± {ev['return_std']:.1f} over "
@@ -211,9 +228,11 @@ def main(argv=None) -> int:
 
 
 def _pointmaze(args, exploration) -> int:
-  if args.expert or args.train_only or args.expert_out or args.minutes or args.timesteps or args.num_envs:
-    raise UsageError("pointmaze has no expert: its dataset comes from lazyrl.maze_exploration; "
-                     "drop --expert/--train-only/--expert-out/--minutes/--timesteps/--num-envs")
+  if (args.expert or args.train_only or args.expert_out or args.minutes or args.timesteps or args.num_envs
+      or args.trainer or args.ppo_overrides or args.sac_overrides):
+    raise UsageError("pointmaze has no expert: its dataset comes from lazyrl.maze_exploration; drop "
+                     "--expert/--train-only/--expert-out/--minutes/--timesteps/--num-envs/--trainer/"
+                     "--ppo-overrides/--sac-overrides")
   if not args.out:
     raise UsageError("--out FILE is required")
   _check_new_file(args.out, args.overwrite, "--out")

@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# The expert-training campaign: trains the five shipped experts with Brax PPO on one GPU.
+# The expert-training campaign: trains the five shipped experts on one GPU with Brax's trainers
+# (make_exploration.py's default per env: SAC for hopper and walker2d, PPO for the others;
+# LAZYRL_EXPERT_EXTRA="--trainer ppo" forces one).
 #
 # usage: bash scripts/train_experts_gpu.sh OUTDIR [SCALE]
 #
@@ -51,7 +53,7 @@ pack() {  # atomic refresh of OUTDIR/experts.tar
 ( while sleep 20; do pack; done ) >/dev/null 2>&1 &  # holds none of the caller's pipes
 PACKER=$!
 
-train_one() {  # train_one ENV MINUTES HARD_SECONDS: one Brax-PPO training, its lines tagged [ENV]
+train_one() {  # train_one ENV MINUTES HARD_SECONDS: one Brax training, its lines tagged [ENV]
   timeout -s INT "$3" python3 scripts/make_exploration.py --env "$1" --train-only --expert-out "$WORK/$1" \
     --minutes "$2" --seed 0 --overwrite ${LAZYRL_EXPERT_EXTRA:-} 2>&1 \
     | grep --line-buffered -v -i -E 'warp|warnings.warn|not actively being maintained|deprecat' \

@@ -52,7 +52,8 @@ def test_shipped_expert_parses_and_acts(env):
   spec = registry.get_env_spec(env)
   d = ex.description
   assert d["env"] == env and d["observation_layout"] == spec.observation_layout
-  assert d["backend"] == "mjx" and d["algo"] == "ppo"
+  assert d["backend"] == "mjx" and d["algo"] in experts.TRAINERS
+  assert d["training"]["trainer"] == f"brax.training.agents.{d['algo']}.train"
   for k in ("return_mean", "return_std", "episodes"):
     assert k in d["evaluation"]
   assert d["evaluation"]["episodes"] >= 10
@@ -61,7 +62,7 @@ def test_shipped_expert_parses_and_acts(env):
   assert d["training"]["hyperparameters"]["episode_length"] == 1000
   assert d["training"]["hyperparameters"]["action_repeat"] == 1
   # small files
-  assert (experts.expert_dir(env) / experts.PARAMS_FILE).stat().st_size < 256 * 1024
+  assert (experts.expert_dir(env) / experts.PARAMS_FILE).stat().st_size < 512 * 1024
   obs = jnp.linspace(-1.0, 1.0, spec.observation_size)
   a = ex.policy(deterministic=True)(obs, jax.random.PRNGKey(0))
   assert a.shape == (spec.action_size,)
@@ -202,6 +203,13 @@ def _run(cli, capsys, *argv):
     (["--env", "hopper", "--expert", "shipped", "--mjx-solver", "fast", "--out", "x.npz"], "only apply when training"),
     (["--env", "ant", "--ppo-overrides", "{bad", "--train-only"], "not valid JSON"),
     (["--env", "ant", "--ppo-overrides", '{"bogus": 1}', "--train-only"], "unknown or fixed"),
+    (["--env", "hopper", "--trainer", "td3", "--train-only"], "unknown --trainer 'td3'; valid choices: ppo, sac"),
+    (["--env", "hopper", "--trainer", "ppo", "--sac-overrides", "{}", "--train-only"], "--sac-overrides applies to --trainer sac"),
+    (["--env", "hopper", "--ppo-overrides", "{}", "--train-only"], "--ppo-overrides applies to --trainer ppo"),
+    (["--env", "hopper", "--sac-overrides", '{"num_minibatches": 4}', "--train-only"], "unknown or fixed sac.train arguments"),
+    (["--env", "hopper", "--sac-overrides", "[1]", "--train-only"], "must be a JSON object"),
+    (["--env", "ant", "--expert", "shipped", "--trainer", "sac", "--out", "x.npz"], "only apply when training"),
+    (["--env", "pointmaze", "--trainer", "sac", "--out", "x.npz"], "pointmaze has no expert"),
     (["--out", "x.npz"], "required"),
     (["--env", "pointmaze", "--expert", "shipped", "--out", "x.npz"], "pointmaze has no expert"),
 ])
@@ -285,3 +293,68 @@ def test_train_expert_builds_its_env_with_the_solver(monkeypatch, solver):
   with pytest.raises(Stop):
     experts.train_expert("hopper", num_timesteps=10, mjx_solver=solver)
   assert seen == [("hopper", "mjx", solver)]
+
+
+def test_train_expert_sac_keeps_the_best_policy_from_brax_checkpoints(monkeypatch, tmp_path):
+  """trainer="sac": Brax's SAC trainer has no params hook, so train_expert reads the policy back
+  from the checkpoint Brax writes before each evaluation; the best evaluated one is kept and
+  checkpointed, and it saves, loads and acts as a lazyrl expert. (brax's sac.train is replaced by a
+  stand-in that writes real Brax checkpoints of freshly initialised SAC networks: no physics.)"""
+  from brax.training import checkpoint as brax_checkpoint
+  from brax.training.acme import running_statistics, specs
+  from brax.training.agents.sac import networks as sac_networks
+  from brax.training.agents.sac import train as sac
+
+  spec = registry.get_env_spec("hopper")
+  nets = sac_networks.make_sac_networks(spec.observation_size, spec.action_size,
+                                        preprocess_observations_fn=running_statistics.normalize)
+  returns = {5000: 10.0, 10000: 30.0, 15000: 20.0}
+  written, seen = {}, {}
+
+  def fake_train(environment, num_timesteps, episode_length, checkpoint_logdir, progress_fn,
+                 num_evals, num_eval_envs, deterministic_eval, seed, **kw):
+    seen.update(kw, num_timesteps=num_timesteps, episode_length=episode_length,
+                num_evals=num_evals, num_eval_envs=num_eval_envs, deterministic_eval=deterministic_eval)
+    assert os.path.isdir(checkpoint_logdir)
+    progress_fn(0, {"eval/episode_reward": 1.0, "eval/episode_reward_std": 0.0})
+    cfg = brax_checkpoint.network_config(spec.observation_size, spec.action_size, True,
+                                         sac_networks.make_sac_networks)
+    for i, (step, ret) in enumerate(returns.items()):
+      nrm = running_statistics.init_state(specs.Array((spec.observation_size,), jnp.float32))
+      nrm = nrm.replace(mean=jnp.full((spec.observation_size,), 0.1 * i))
+      policy = nets.policy_network.init(jax.random.PRNGKey(i))
+      brax_checkpoint.save(checkpoint_logdir, step, (nrm, policy), cfg)
+      written[step] = policy
+      progress_fn(step, {"eval/episode_reward": ret, "eval/episode_reward_std": 1.0})
+    return None, None, {}
+
+  monkeypatch.setattr(sac, "train", fake_train)
+  monkeypatch.setattr(experts.registry, "make_env", lambda *a, **k: object())
+  kept = []
+  params, desc = experts.train_expert(
+      "hopper", trainer="sac", num_timesteps=15000, epoch_steps=5000, eval_episodes=10,
+      overrides={"num_envs": 32, "batch_size": 256, "grad_updates_per_step": 16},
+      checkpoint_fn=lambda p, d: kept.append(d["evaluation"]["return_mean"]))
+  assert seen["num_envs"] == 32 and seen["grad_updates_per_step"] == 16
+  assert seen["reward_scaling"] == experts.SAC_HPARAMS["hopper"]["reward_scaling"]
+  assert seen["num_evals"] == 4 and seen["deterministic_eval"] and seen["num_eval_envs"] == 10
+  assert kept == [10.0, 30.0]  # improvements only
+  assert desc["algo"] == "sac" and desc["network"] == experts.DEFAULT_SAC_NETWORK
+  assert desc["training"]["trainer"] == "brax.training.agents.sac.train"
+  assert desc["evaluation"]["return_mean"] == 30.0 and desc["training"]["steps"] == 10000
+  assert [h[0] for h in desc["training"]["history"]] == [0, 5000, 10000, 15000]
+  for a, b in zip(jax.tree_util.tree_leaves(params[1]), jax.tree_util.tree_leaves(written[10000])):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  np.testing.assert_allclose(params[0].mean, 0.1)
+  sha = experts.save_expert(tmp_path / "sac", params, desc)
+  ex = experts.load_expert(tmp_path / "sac", env="hopper")
+  assert ex.checksum == sha and ex.description["algo"] == "sac"
+  obs = jnp.linspace(-1.0, 1.0, spec.observation_size)
+  a = ex.policy(deterministic=True)(obs, jax.random.PRNGKey(0))
+  logits = nets.policy_network.apply(params[0], params[1], obs)
+  np.testing.assert_allclose(a, jnp.tanh(logits[:spec.action_size]), rtol=1e-5, atol=1e-6)
+
+
+def test_train_expert_rejects_unknown_trainer():
+  with pytest.raises(ExplorationError, match="unknown trainer 'td3'; valid choices: ppo, sac"):
+    experts.train_expert("hopper", trainer="td3")

@@ -1,8 +1,8 @@
 """Expert policies and the exploration datasets ν made from them (paper §3, spec §1.5 step 4).
 
 The paper's experts are SAC checkpoints that were never published in full, so lazyrl makes its own:
-each expert is trained with Brax's own PPO trainer (``brax.training.agents.ppo``) on exactly the
-environment lazyrl trains on (:func:`lazyrl.envs.registry.make_env`, MJX backend, lazyrl's
+each expert is trained with Brax's own trainer (``brax.training.agents.ppo`` or ``.sac``,
+:func:`train_expert`'s ``trainer``) on exactly the environment lazyrl trains on (:func:`lazyrl.envs.registry.make_env`, MJX backend, lazyrl's
 observation truncation, Brax's training wrappers with ``episode_length=1000`` and
 ``action_repeat=1``), and shipped inside the package as two small files per env:
 
@@ -77,10 +77,36 @@ PPO_HPARAMS: dict[str, dict[str, Any]] = {
                      num_updates_per_batch=4, discounting=0.97, entropy_cost=1e-3, num_envs=2048,
                      batch_size=1024, num_minibatches=16),
 }
+# Brax SAC hyperparameters per env. hopper and walker2d are Brax's training-colab SAC settings
+# (notebooks/training.ipynb); the colab trains the other three with PPO, so their SAC presets are
+# hopper's with the reward scale of the original SAC paper (Haarnoja et al. 2018: 5; humanoid 20).
+# ``num_envs``/``batch_size``/``grad_updates_per_step`` are the GPU settings; on a CPU,
+# ``{"num_envs": 32, "batch_size": 256, "grad_updates_per_step": 16}`` keeps the same
+# update-to-data ratio (0.5) at a tenth of the cost per step (see the README's expert table).
+_SAC_COMMON = dict(episode_length=1000, action_repeat=1, normalize_observations=True,
+                   learning_rate=6e-4, discounting=0.997, num_envs=128, batch_size=512,
+                   grad_updates_per_step=64, max_replay_size=1_048_576, min_replay_size=8192,
+                   num_timesteps=6_553_600)
+SAC_HPARAMS: dict[str, dict[str, Any]] = {
+    "hopper": dict(_SAC_COMMON, reward_scaling=30.0),
+    "walker2d": dict(_SAC_COMMON, reward_scaling=5.0, batch_size=128, grad_updates_per_step=32),
+    "halfcheetah": dict(_SAC_COMMON, reward_scaling=5.0),
+    "ant": dict(_SAC_COMMON, reward_scaling=5.0),
+    "humanoid": dict(_SAC_COMMON, reward_scaling=20.0),
+}
+TRAINERS = ("ppo", "sac")
+# The trainer make_exploration.py uses when --trainer is not given: SAC where Brax's colab uses it
+# (hopper) and where it beat PPO in our CPU runs (hopper, walker2d); PPO elsewhere.
+DEFAULT_TRAINER = {"hopper": "sac", "walker2d": "sac"}
+HPARAMS = {"ppo": PPO_HPARAMS, "sac": SAC_HPARAMS}
+SAC_EPOCH_STEPS = 25_000  # env steps between SAC evaluations (default of train_expert)
 # Brax's default PPO networks (make_ppo_networks): policy 4x32 swish, tanh-normal.
 DEFAULT_NETWORK = dict(policy_hidden_layer_sizes=[32, 32, 32, 32], activation="swish",
                        distribution_type="tanh_normal", noise_std_type="scalar",
                        init_noise_std=1.0, state_dependent_std=False, normalize_observations=True)
+# Brax's default SAC networks (make_sac_networks): 2x256 relu, tanh-normal with a learned std per
+# action (the policy outputs 2 x action_size).
+DEFAULT_SAC_NETWORK = dict(DEFAULT_NETWORK, policy_hidden_layer_sizes=[256, 256], activation="relu")
 
 
 def log(msg: str) -> None:
@@ -561,7 +587,7 @@ def default_dataset_path(env: str, samples: int | None = None) -> str:
 
 
 # ----------------------------------------------------------------------------------------------
-# Training (Brax PPO)
+# Training (Brax PPO or SAC)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -620,15 +646,21 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
                  overrides: Mapping[str, Any] | None = None, eval_episodes: int = 128,
                  epoch_steps: int | None = None,
                  checkpoint_fn: Callable[[tuple, dict], None] | None = None,
-                 command: str = "", mjx_solver: str = "brax") -> tuple[tuple[Any, Any], dict[str, Any]]:
-  """Trains an expert for ``env`` with ``brax.training.agents.ppo.train``.
+                 command: str = "", mjx_solver: str = "brax",
+                 trainer: str = "ppo") -> tuple[tuple[Any, Any], dict[str, Any]]:
+  """Trains an expert for ``env`` with Brax's own trainer: ``brax.training.agents.ppo.train``
+  (``trainer="ppo"``, hyperparameters :data:`PPO_HPARAMS`) or ``brax.training.agents.sac.train``
+  (``trainer="sac"``, :data:`SAC_HPARAMS`); ``overrides`` replace preset arguments.
 
   Training stops after ``num_timesteps`` env steps or, if ``minutes`` is given, at the first
-  evaluation after which another epoch would overrun the wall-clock budget. After every epoch the
-  policy is evaluated by Brax's evaluator (``eval_episodes`` deterministic episodes); the best
-  evaluated policy is kept (``training.steps``/``minutes`` are its own, ``training.history`` lists
-  every evaluation) and ``checkpoint_fn(params, description)`` is called whenever it improves, so
-  an interrupted run still leaves its best policy.
+  evaluation after which another epoch would overrun the wall-clock budget. After every epoch
+  (``epoch_steps`` env steps: PPO 5 iterations, SAC :data:`SAC_EPOCH_STEPS`) the policy is
+  evaluated by Brax's evaluator (``eval_episodes`` deterministic episodes); the best evaluated
+  policy is kept (``training.steps``/``minutes`` are its own, ``training.history`` lists every
+  evaluation) and ``checkpoint_fn(params, description)`` is called whenever it improves, so an
+  interrupted run still leaves its best policy. (PPO hands the parameters to ``policy_params_fn``;
+  SAC has no such hook, so its policy is read back from the checkpoint Brax writes before each
+  evaluation, in a temporary folder, with ``brax.training.checkpoint.load``.)
 
   ``mjx_solver`` is the training env's constraint-solver setting (``Config.mjx_solver``:
   ``"fast"`` trains 4-9x faster on halfcheetah/hopper/walker2d, see ``registry.MJX_SOLVERS``);
@@ -638,26 +670,31 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   Returns ``(params, description)``: ``params = (normalizer, policy_params)`` and the JSON
   description for :func:`save_expert` (network, evaluation, training record).
   """
-  from brax.training.agents.ppo import train as ppo  # pylint: disable=import-outside-toplevel
-
-  if env not in PPO_HPARAMS:
-    raise ExplorationError(f"no PPO preset for env {env!r}; choices: {', '.join(PPO_HPARAMS)}")
+  if trainer not in TRAINERS:
+    raise ExplorationError(f"unknown trainer {trainer!r}; valid choices: {', '.join(TRAINERS)}")
+  presets = HPARAMS[trainer]
+  if env not in presets:
+    raise ExplorationError(f"no {trainer.upper()} preset for env {env!r}; choices: {', '.join(presets)}")
   if eval_episodes < 10:
     raise ExplorationError(f"eval_episodes must be >= 10, got {eval_episodes}")
-  hp = dict(PPO_HPARAMS[env])
+  hp = dict(presets[env])
   hp.update(overrides or {})
   if num_timesteps is not None:
     hp["num_timesteps"] = int(num_timesteps)
-  per_iter = hp["batch_size"] * hp["unroll_length"] * hp["num_minibatches"] * hp["action_repeat"]
-  epoch_steps = int(epoch_steps or 5 * per_iter)
+  if trainer == "ppo":
+    per_iter = hp["batch_size"] * hp["unroll_length"] * hp["num_minibatches"] * hp["action_repeat"]
+    epoch_steps = int(epoch_steps or 5 * per_iter)
+  else:
+    epoch_steps = int(epoch_steps or SAC_EPOCH_STEPS)
   hp["num_evals"] = max(2, math.ceil(hp["num_timesteps"] / epoch_steps) + 1)
   environment = registry.make_env(env, backend, mjx_solver)
-  net = dict(DEFAULT_NETWORK)
+  net = dict(DEFAULT_NETWORK if trainer == "ppo" else DEFAULT_SAC_NETWORK)
   net["normalize_observations"] = bool(hp["normalize_observations"])
-  base_desc = dict(env=env, algo="ppo", backend=backend, network=net)
+  base_desc = dict(env=env, algo=trainer, backend=backend, network=net)
   t0 = time.time()
   deadline = t0 + 60.0 * minutes if minutes else None
   st: dict[str, Any] = dict(params=None, step=0, last=t0, epoch=0.0, history=[])
+  ckpt_dir = None
 
   def record(step, metrics):
     now = time.time()
@@ -665,7 +702,7 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
               return_std=float(metrics.get("eval/episode_reward_std", float("nan"))),
               episodes=int(eval_episodes), deterministic=True, evaluator="brax.training.acting.Evaluator",
               backend=backend, mjx_solver=mjx_solver, device=device_name(), step=int(step))
-    train = dict(trainer="brax.training.agents.ppo.train", seed=int(seed),
+    train = dict(trainer=f"brax.training.agents.{trainer}.train", seed=int(seed),
                  steps=int(step), minutes=round((now - t0) / 60.0, 2), device=device_name(),
                  hyperparameters=hp, command=command, jax_version=jax.__version__,
                  brax_version=_brax_version(),
@@ -687,6 +724,8 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
     st["history"].append([int(step), round(ret, 2), round(sd, 2), round((now - t0) / 60, 2)])
     log(f"[{env}] step {step:>10d}  eval return {ret:9.1f} ± {sd:7.1f}  sps {sps:9.0f}  "
         f"{(now - t0) / 60:5.2f} min")
+    if ckpt_dir is not None and step > 0:
+      st["params"] = _read_brax_checkpoint(ckpt_dir, int(step))
     if step == 0 or st["params"] is None:
       return
     if "desc" not in st or ret >= st["desc"]["evaluation"]["return_mean"]:  # keep the best
@@ -699,13 +738,34 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
       raise _StopTraining()
 
   kwargs = {k: v for k, v in hp.items()}
-  try:
-    with _brax_jax_compat():
-      ppo.train(environment=environment, seed=seed, progress_fn=progress_fn,
-                policy_params_fn=policy_params_fn, num_eval_envs=int(eval_episodes),
-                deterministic_eval=True, **kwargs)
-  except _StopTraining:
-    pass
+  with contextlib.ExitStack() as stack:
+    stack.enter_context(_brax_jax_compat())
+    if trainer == "ppo":
+      from brax.training.agents.ppo import train as ppo  # pylint: disable=import-outside-toplevel
+      run = functools.partial(ppo.train, policy_params_fn=policy_params_fn)
+    else:
+      import tempfile  # pylint: disable=import-outside-toplevel
+      from brax.training.agents.sac import train as sac  # pylint: disable=import-outside-toplevel
+      ckpt_dir = stack.enter_context(tempfile.TemporaryDirectory(prefix="lazyrl-sac-"))
+      run = functools.partial(sac.train, checkpoint_logdir=ckpt_dir)
+    try:
+      run(environment=environment, seed=seed, progress_fn=progress_fn,
+          num_eval_envs=int(eval_episodes), deterministic_eval=True, **kwargs)
+    except _StopTraining:
+      pass
   if "desc" not in st:
     raise ExplorationError(f"training of {env} produced no evaluated policy")
   return st["best"], st["desc"]
+
+
+def _read_brax_checkpoint(directory: str, step: int) -> tuple[Any, Any]:
+  """``(normalizer, policy_params)`` of the checkpoint Brax's SAC trainer wrote for ``step``
+  (``brax.training.checkpoint.save``), read with Brax's loader; the folder is removed after."""
+  import shutil  # pylint: disable=import-outside-toplevel
+  from brax.training import checkpoint as brax_checkpoint  # pylint: disable=import-outside-toplevel
+
+  path = os.path.join(directory, f"{step:012d}")
+  normalizer, policy = brax_checkpoint.load(path)[:2]
+  shutil.rmtree(path, ignore_errors=True)
+  to_jnp = lambda t: jax.tree_util.tree_map(jnp.asarray, t)  # noqa: E731
+  return to_jnp(normalizer), to_jnp(policy)
