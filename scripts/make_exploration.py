@@ -8,10 +8,11 @@
   python scripts/make_exploration.py --env ant --check ant.npz               # validate a dataset
   python scripts/make_exploration.py --env pointmaze --out maze.npz          # D4RL-style maze data
 
-Experts are trained with Brax's PPO or SAC (``brax.training.agents.ppo``/``.sac``, ``--trainer``) on lazyrl's env (MJX backend,
-lazyrl's observation truncation, episode_length 1000, action_repeat 1). Bad input (unknown env, bad
-flag value, corrupted or truncated expert/dataset, a dataset of another env or layout, an existing
-output without --overwrite) prints one line and exits with code 2; nothing is overwritten.
+Experts are trained with Brax's PPO or SAC (``brax.training.agents.ppo``/``.sac``, ``--trainer``) on
+lazyrl's env (MJX backend, lazyrl's observation truncation, episode_length 1000, action_repeat 1).
+Bad input (unknown env, bad flag value, corrupted or truncated expert/dataset, a dataset of another
+env or layout, an existing output without --overwrite) prints one line and exits with code 2;
+nothing is overwritten.
 """
 from __future__ import annotations
 
@@ -93,9 +94,10 @@ def _trainer_overrides(args, trainer: str) -> dict | None:
   signature) plus --num-envs."""
   import inspect  # pylint: disable=import-outside-toplevel
   import importlib  # pylint: disable=import-outside-toplevel
-  other = "sac" if trainer == "ppo" else "ppo"
-  if getattr(args, f"{other}_overrides"):
-    raise UsageError(f"--{other}-overrides applies to --trainer {other}, not {trainer}")
+  from lazyrl.experts import TRAINERS  # pylint: disable=import-outside-toplevel
+  for other in TRAINERS:
+    if other != trainer and getattr(args, f"{other}_overrides"):
+      raise UsageError(f"--{other}-overrides applies to --trainer {other}, not {trainer}")
   raw, flag, out = getattr(args, f"{trainer}_overrides"), f"--{trainer}-overrides", {}
   if raw:
     try:

@@ -2,8 +2,8 @@
 
 The paper's experts are SAC checkpoints that were never published in full, so lazyrl makes its own:
 each expert is trained with Brax's own trainer (``brax.training.agents.ppo`` or ``.sac``,
-:func:`train_expert`'s ``trainer``) on exactly the environment lazyrl trains on (:func:`lazyrl.envs.registry.make_env`, MJX backend, lazyrl's
-observation truncation, Brax's training wrappers with ``episode_length=1000`` and
+:func:`train_expert`'s ``trainer``) on exactly the environment lazyrl trains on
+(:func:`lazyrl.envs.registry.make_env`, MJX backend, lazyrl's observation truncation, Brax's training wrappers with ``episode_length=1000`` and
 ``action_repeat=1``), and shipped inside the package as two small files per env:
 
 * ``assets/experts/<env>/policy.msgpack``: the observation normaliser (``mean``, ``std``) and the
@@ -80,9 +80,9 @@ PPO_HPARAMS: dict[str, dict[str, Any]] = {
 # Brax SAC hyperparameters per env. hopper and walker2d are Brax's training-colab SAC settings
 # (notebooks/training.ipynb); the colab trains the other three with PPO, so their SAC presets are
 # hopper's with the reward scale of the original SAC paper (Haarnoja et al. 2018: 5; humanoid 20).
-# ``num_envs``/``batch_size``/``grad_updates_per_step`` are the GPU settings; on a CPU,
-# ``{"num_envs": 32, "batch_size": 256, "grad_updates_per_step": 16}`` keeps the same
-# update-to-data ratio (0.5) at a tenth of the cost per step (see the README's expert table).
+# ``num_envs``/``batch_size``/``grad_updates_per_step`` are the GPU settings; the CPU experts of the
+# README's table used ``{"num_envs": 32, "batch_size": 256, "grad_updates_per_step": 16}`` (the same
+# update-to-data ratio, 0.5, as hopper's preset).
 _SAC_COMMON = dict(episode_length=1000, action_repeat=1, normalize_observations=True,
                    learning_rate=6e-4, discounting=0.997, num_envs=128, batch_size=512,
                    grad_updates_per_step=64, max_replay_size=1_048_576, min_replay_size=8192,
@@ -96,7 +96,8 @@ SAC_HPARAMS: dict[str, dict[str, Any]] = {
 }
 TRAINERS = ("ppo", "sac")
 # The trainer make_exploration.py uses when --trainer is not given: SAC where Brax's colab uses it
-# (hopper) and where it beat PPO in our CPU runs (hopper, walker2d); PPO elsewhere.
+# (hopper, walker2d); PPO elsewhere, as in the colab (halfcheetah's shipped expert is nonetheless a
+# SAC one: on the CPU it beat the PPO runs, see the README's expert table).
 DEFAULT_TRAINER = {"hopper": "sac", "walker2d": "sac"}
 HPARAMS = {"ppo": PPO_HPARAMS, "sac": SAC_HPARAMS}
 SAC_EPOCH_STEPS = 25_000  # env steps between SAC evaluations (default of train_expert)
@@ -107,6 +108,7 @@ DEFAULT_NETWORK = dict(policy_hidden_layer_sizes=[32, 32, 32, 32], activation="s
 # Brax's default SAC networks (make_sac_networks): 2x256 relu, tanh-normal with a learned std per
 # action (the policy outputs 2 x action_size).
 DEFAULT_SAC_NETWORK = dict(DEFAULT_NETWORK, policy_hidden_layer_sizes=[256, 256], activation="relu")
+NETWORKS = {"ppo": DEFAULT_NETWORK, "sac": DEFAULT_SAC_NETWORK}  # the network each trainer builds
 
 
 def log(msg: str) -> None:
@@ -688,7 +690,7 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
     epoch_steps = int(epoch_steps or SAC_EPOCH_STEPS)
   hp["num_evals"] = max(2, math.ceil(hp["num_timesteps"] / epoch_steps) + 1)
   environment = registry.make_env(env, backend, mjx_solver)
-  net = dict(DEFAULT_NETWORK if trainer == "ppo" else DEFAULT_SAC_NETWORK)
+  net = dict(NETWORKS[trainer])
   net["normalize_observations"] = bool(hp["normalize_observations"])
   base_desc = dict(env=env, algo=trainer, backend=backend, network=net)
   t0 = time.time()
