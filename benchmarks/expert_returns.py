@@ -63,6 +63,8 @@ def main(argv=None) -> int:
   from lazyrl.data import exploration  # pylint: disable=import-outside-toplevel
 
   results = {}
+  commit = _commit()
+  date = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
   try:
     for env in envs:
       ex = experts.load_expert(env)
@@ -76,7 +78,8 @@ def main(argv=None) -> int:
                  recorded_return_mean=rec.get("return_mean"), recorded_return_std=rec.get("return_std"),
                  recorded_episodes=rec.get("episodes"), recorded_device=rec.get("device"),
                  training_steps=tr.get("steps"), training_minutes=tr.get("minutes"),
-                 training_device=tr.get("device"), expert_sha256=ex.checksum)
+                 training_device=tr.get("device"), expert_sha256=ex.checksum,
+                 commit=commit, date=date)  # per row: a partial run (--envs) keeps older rows
       print(f"{env:12s} return {ev['return_mean']:9.1f} ± {ev['return_std']:7.1f} over "
             f"{ev['episodes']} episodes (recorded: {rec.get('return_mean', float('nan')):.1f} ± "
             f"{rec.get('return_std', float('nan')):.1f} over {rec.get('episodes')})", flush=True)
@@ -97,8 +100,7 @@ def main(argv=None) -> int:
     return 2
   import brax  # pylint: disable=import-outside-toplevel
   report = dict(device=experts.device_name(), jax_version=jax.__version__,
-                brax_version=brax.__version__, commit=_commit(),
-                date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                brax_version=brax.__version__, commit=commit, date=date,
                 episodes=args.episodes, deterministic=True, backend="mjx", seed=args.seed,
                 results=results)
   os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
