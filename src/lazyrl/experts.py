@@ -3,8 +3,9 @@
 The paper's experts are SAC checkpoints that were never published in full, so lazyrl makes its own:
 each expert is trained with Brax's own trainer (``brax.training.agents.ppo`` or ``.sac``,
 :func:`train_expert`'s ``trainer``) on exactly the environment lazyrl trains on
-(:func:`lazyrl.envs.registry.make_env`, MJX backend, lazyrl's observation truncation, Brax's training wrappers with ``episode_length=1000`` and
-``action_repeat=1``), and shipped inside the package as two small files per env:
+(:func:`lazyrl.envs.registry.make_env`, MJX backend, lazyrl's observation truncation, Brax's
+training wrappers with ``episode_length=1000`` and ``action_repeat=1``), and shipped inside the
+package as two small files per env:
 
 * ``assets/experts/<env>/policy.msgpack``: the observation normaliser (``mean``, ``std``) and the
   policy network's parameters (flax msgpack);
