@@ -98,7 +98,8 @@ SAC_HPARAMS: dict[str, dict[str, Any]] = {
 TRAINERS = ("ppo", "sac")
 # The trainer make_exploration.py uses when --trainer is not given: SAC where Brax's colab uses it
 # (hopper, walker2d); PPO elsewhere, as in the colab (halfcheetah's and humanoid's shipped experts
-# are nonetheless SAC ones: on the CPU they beat the PPO runs, see the README's expert table).
+# are nonetheless SAC ones, trained on the CPU, that beat the PPO experts before them; see the
+# README's expert table).
 DEFAULT_TRAINER = {"hopper": "sac", "walker2d": "sac"}
 HPARAMS = {"ppo": PPO_HPARAMS, "sac": SAC_HPARAMS}
 SAC_EPOCH_STEPS = 25_000  # env steps between SAC evaluations (default of train_expert)
