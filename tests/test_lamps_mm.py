@@ -71,8 +71,9 @@ def test_lamps_mm_epochs_ring_and_one_trace():
   assert mbrl.TRACE_COUNT["lamps_step"] - before == 1
   assert filled == [[True, False], [True, True]]
   assert extra[0] == 0.0 and extra[1] > 0  # masked until the first epoch end
-  # so epoch 0 of lamps-mm (any mm_weight) is LAMPS's epoch 0, bitwise: a gap between the two at
-  # epoch 0 of a GPU run is run-to-run noise, not value moment matching
+  # so epoch 0 of lamps-mm (any mm_weight) is LAMPS's epoch 0, bitwise in this small config (in
+  # larger ones XLA fuses the two programs' SAC updates differently: equal up to rounding, which
+  # training amplifies; README "A note on epoch 0"): a gap at epoch 0 is noise, not value moment matching
   _, ref = _run(tiny_config(ENV, "lamps"), 1)
   for k, v in ref[0].items():
     if not k.startswith("pdam_"):
