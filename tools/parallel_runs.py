@@ -37,6 +37,8 @@ def _parse(argv):
   p.add_argument("--deadline-min", type=float, required=True, help="minutes from now at which every job must be done")
   p.add_argument("--job", nargs=2, action="append", required=True, metavar=("NAME", "ARGS"),
                  help="a job: its folder name and train.py's arguments (with --epochs N), highest priority first")
+  p.add_argument("--deadline-file", help="a file holding minutes (from the start) that replace --deadline-min "
+                                          "while it runs; read at every poll")
   p.add_argument("--poll-s", type=float, default=20.0)
   p.add_argument("--settle-s", type=float, default=90.0)
   p.add_argument("--margin", type=float, default=1.1, help="factor on the projected remaining time")
@@ -90,6 +92,14 @@ def main(argv=None) -> int:
 
   while True:
     now = time.time()
+    if a.deadline_file and os.path.exists(a.deadline_file):
+      try:
+        minutes = float(open(a.deadline_file).read())
+        if minutes != a.deadline_min:
+          print(f"{now - t0:7.0f}s deadline now {minutes} min", flush=True)
+          a.deadline_min, deadline = minutes, t0 + 60.0 * minutes
+      except ValueError:
+        pass
     alive = []
     for job in jobs:
       if job["ended"] is None and job["proc"].poll() is not None:
