@@ -34,11 +34,11 @@ def child(env: str, algo: str, seeds: int, overrides: list[str], cache: str) -> 
 
   import jax
   sys.path.insert(0, os.path.join(HERE, "..", "src"))
-  from lazyrl.cache import enable_compilation_cache
+  from lazyrl.util.cache import enable_compilation_cache
   enable_compilation_cache(cache)
   import lazyrl
   from lazyrl import config as cfg
-  from lazyrl.algorithms import mbrl
+  from lazyrl.engine import mbrl
   mark("imports")
   config = cfg.make_config(env, algo, **dict(cfg.parse_override(s) for s in overrides))
   ex = lazyrl.load_exploration(env, env=env) if config.uses_exploration else None

@@ -7,7 +7,7 @@
 
 Each expert is run for ``--episodes`` full episodes (≤ 1000 steps, stopped at the first true
 termination) with its mean action, on the MJX backend, by lazyrl's own jitted, vmapped evaluator
-(``lazyrl.experts.evaluate``), independent of the Brax evaluator that scored it during training.
+(``lazyrl.datasets.experts.evaluate``), independent of the Brax evaluator that scored it during training.
 The JSON records the device, jax/brax versions, git commit and date, and, per env, the re-evaluated
 return next to the return recorded in the expert's ``expert.json``. With ``--datasets`` it also
 loads the env's default exploration dataset (building and caching it on first use) and records the
@@ -40,7 +40,7 @@ def _commit() -> str:
 
 
 def main(argv=None) -> int:
-  from lazyrl import experts  # pylint: disable=import-outside-toplevel
+  from lazyrl.datasets import experts  # pylint: disable=import-outside-toplevel
   from lazyrl.errors import LazyRLError  # pylint: disable=import-outside-toplevel
 
   p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -60,7 +60,8 @@ def main(argv=None) -> int:
           f"{', '.join(experts.EXPERT_ENVS)}", file=sys.stderr)
     return 2
   import jax  # pylint: disable=import-outside-toplevel
-  from lazyrl.data import exploration  # pylint: disable=import-outside-toplevel
+  from lazyrl.datasets import by_name  # pylint: disable=import-outside-toplevel
+  from lazyrl.datasets import format as exploration  # pylint: disable=import-outside-toplevel
 
   results = {}
   commit = _commit()
@@ -85,7 +86,7 @@ def main(argv=None) -> int:
             f"{rec.get('return_std', float('nan')):.1f} over {rec.get('episodes')})", flush=True)
       if args.datasets:
         t0 = time.time()
-        path = experts.default_dataset_path(env)
+        path = by_name.default_dataset_path(env)
         _, meta = exploration.read_exploration_file(path, env)
         row.update(dataset_path=path, dataset_samples=meta["count"],
                    dataset_mean_episode_return=round(meta["dataset_mean_episode_return"], 2),

@@ -80,14 +80,14 @@ def unit_functions(config):
   the part of the state the unit writes; the rest of the state is read-only (not copied).
   """
   import optax
-  from lazyrl.agents import sac
-  from lazyrl.algorithms import mbrl, mm
-  from lazyrl.data import replay
-  from lazyrl.models import ensemble, training
+  from lazyrl.engine import sac
+  from lazyrl.engine import mbrl, mm
+  from lazyrl.engine import replay
+  from lazyrl.engine import ensemble, model_fit
 
   spec, env, networks, update, _ = mbrl.components(config)
   lo, hi = config.model_min_logvar, config.model_max_logvar
-  model_minibatch = training.make_minibatch_step(config)
+  model_minibatch = model_fit.make_minibatch_step(config)
 
   def full_ring(state):
     """LAMPS-MM's ring with every slot filled (the value term's cost from epoch K on)."""
@@ -101,7 +101,7 @@ def unit_functions(config):
     real = jnp.broadcast_to(state.replay.data["reward"], (k, state.replay.storage))  # not a constant
     extra = mm.make_value_moment_loss(config, networks, spec.termination, full_ring(state),
                                       state.replay, key, real=real)
-    return training.make_minibatch_step(config, extra)
+    return model_fit.make_minibatch_step(config, extra)
 
   def sac_update(state, sac_state, key):
     batch, actor_batch, k_up = mbrl.sac_batches(config, state, key)
@@ -146,12 +146,12 @@ def unit_functions(config):
 
   def model_epoch(state, model, key):
     data = state.replay  # not filled (measure_units): the holdout has the state's real size
-    order = training.random_order(key, data.size, data.storage)
-    _, _, count = training.holdout_split(config, data.size)  # as training.fit counts it
-    idx = order[:training.validation_width(config, data.storage)]
+    order = model_fit.random_order(key, data.size, data.storage)
+    _, _, count = model_fit.holdout_split(config, data.size)  # as model_fit.fit counts it
+    idx = order[:model_fit.validation_width(config, data.storage)]
     x = model.normalizer(jnp.concatenate([data.data["obs"][idx], data.data["action"][idx]], axis=-1))
     y = ensemble.targets(data.data["obs"][idx], data.data["next_obs"][idx], data.data["reward"][idx])
-    val = training.holdout_score(model.params, x, y, count, config.model_score_chunk, lo, hi)
+    val = model_fit.holdout_score(model.params, x, y, count, config.model_score_chunk, lo, hi)
     # Feed the score back so the work is not dead code (a no-op on the parameters' values).
     params = jax.tree.map(lambda p: p + 0.0 * jnp.sum(val), model.params)
     return model.replace(params=params)
@@ -204,7 +204,7 @@ def measure_units(config, states, reps: int = 5, units=None, log=sys.stderr) -> 
   Returns ``{unit: {"per_iteration_s", "compile_s", "iterations", "times_s"}}``: the median over
   ``reps`` runs of the scan, divided by its iteration count.
   """
-  from lazyrl.jax_utils import matmul_precision  # pylint: disable=import-outside-toplevel
+  from lazyrl.util.jax_utils import matmul_precision  # pylint: disable=import-outside-toplevel
   units = default_units(config) if units is None else units
   seeds = int(states.env_steps.shape[0])
   unfilled_replay = states.replay
@@ -269,7 +269,7 @@ def floor_seconds(units: dict[str, dict], counts: dict[str, float]) -> tuple[flo
 
 def main(argv=None) -> int:
   from lazyrl import config as cfg
-  from lazyrl import runner
+  from lazyrl.run import runner
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import env_names
   from lazyrl.errors import LazyRLError

@@ -7,7 +7,7 @@
 For each seed count: build the states (vmapped init), compile the vmapped epoch separately
 (``lower().compile()``, timed apart), run ``--warmup`` epochs, then time ``--epochs`` epochs and
 report the median. Writes one JSON per (env, algo, seeds, device) under ``benchmarks/results/``.
-``--devices N`` spreads each seed count over N local devices (:mod:`lazyrl.sharding`; every seed
+``--devices N`` spreads each seed count over N local devices (:mod:`lazyrl.run.sharding`; every seed
 count must be a multiple of N); the JSON records ``devices``.
 Early epochs are timed (rollout length 1 for most envs, a small model dataset); later epochs cost
 more as the model-training data and the rollout length grow.
@@ -68,7 +68,7 @@ def peak_memory(devices: int = 1) -> int | None:
 
 def exploration_for(config, source: str):
   import lazyrl
-  from lazyrl.data.exploration import from_arrays
+  from lazyrl.datasets.format import from_arrays
   from lazyrl.envs import registry
   if not config.uses_exploration:
     return None, "none"
@@ -91,7 +91,7 @@ def exploration_for(config, source: str):
 
 def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: int = 1,
           with_floor: bool = True) -> dict:
-  from lazyrl import runner, sharding
+  from lazyrl.run import runner, sharding
   mesh = sharding.seed_mesh(devices, seeds)
   keys = sharding.shard_seeds(runner.seed_keys(range(seeds)), mesh)
   t0 = time.perf_counter()
@@ -152,7 +152,7 @@ def is_out_of_memory(e: BaseException) -> bool:
 
 def main(argv=None) -> int:
   from lazyrl import config as cfg
-  from lazyrl import sharding
+  from lazyrl.run import sharding
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import env_names
   from lazyrl.errors import LazyRLError

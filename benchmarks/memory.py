@@ -29,7 +29,7 @@ def _bytes(tree) -> int:
 
 def main(argv=None) -> int:
   from lazyrl import config as cfg
-  from lazyrl import runner
+  from lazyrl.run import runner
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import env_names
   from lazyrl.errors import LazyRLError

@@ -4,8 +4,8 @@
     python benchmarks/mm_fit_time.py --env halfcheetah --rows 4096 --model-epochs 2
     python benchmarks/mm_fit_time.py --env halfcheetah --set mm_value_sampling=one --tag one
 
-The LAMPS-MM model fit (``lazyrl.algorithms.mm``) is what makes its epoch dearer than LAMPS's.
-This times ``training.fit`` alone, jitted, on one seed: a data ring of ``--rows`` random
+The LAMPS-MM model fit (``lazyrl.engine.mm``) is what makes its epoch dearer than LAMPS's.
+This times ``model_fit.fit`` alone, jitted, on one seed: a data ring of ``--rows`` random
 transitions, exactly ``--model-epochs`` model epochs (``num_epochs_train_model`` = patience cap),
 with all K slots of the value ring filled (as from epoch K on), once without and once with the
 value-moment loss, in the same run. Compile time is reported apart; run times are medians over
@@ -32,9 +32,9 @@ sys.path.insert(0, HERE)
 
 def build(config, rows: int, seed: int = 0):
   """(model, data ring, networks, termination, full value ring) for ``config``'s env."""
-  from lazyrl.algorithms import mbrl, mm
-  from lazyrl.data import replay
-  from lazyrl.models import training
+  from lazyrl.engine import mbrl, mm
+  from lazyrl.engine import replay
+  from lazyrl.engine import model_fit
 
   spec, _, networks, _, _ = mbrl.components(config)
   o, a = spec.observation_size, spec.action_size
@@ -43,7 +43,7 @@ def build(config, rows: int, seed: int = 0):
       obs=rng.normal(size=(rows, o)), action=rng.uniform(-1, 1, (rows, a)),
       reward=rng.normal(size=rows), next_obs=rng.normal(size=(rows, o)), done=np.zeros(rows, bool)))
   key = jax.random.key(seed)
-  model = training.init_model(config, key, o, a)
+  model = model_fit.init_model(config, key, o, a)
   actor, critic = networks.init(jax.random.fold_in(key, 1))
   ring = mm.init_ring(config.mm_num_values, actor, critic)
   for i in range(config.mm_num_values):
@@ -54,13 +54,13 @@ def build(config, rows: int, seed: int = 0):
 
 def per_fit_targets() -> bool:
   """Whether the installed code computes V_k(s') once per fit (``make_value_moment_loss(..., key)``)."""
-  from lazyrl.algorithms import mm
+  from lazyrl.engine import mm
   return "key" in inspect.signature(mm.make_value_moment_loss).parameters
 
 
 def value_moment_loss(config, networks, termination, ring, data, key):
   """``mm.make_value_moment_loss`` of the installed code (with or without its per-fit key)."""
-  from lazyrl.algorithms import mm
+  from lazyrl.engine import mm
   if per_fit_targets():
     return mm.make_value_moment_loss(config, networks, termination, ring, data, jax.random.fold_in(key, 1))
   return mm.make_value_moment_loss(config, networks, termination, ring, data)
@@ -68,11 +68,11 @@ def value_moment_loss(config, networks, termination, ring, data, key):
 
 def time_fit(config, model, data, ring, extra_fn, reps: int) -> dict:
   """Median seconds of one jitted fit (data and ring are arguments, not constants to fold)."""
-  from lazyrl.models import training
+  from lazyrl.engine import model_fit
 
   def fit(model, data, ring, key):
     extra = None if extra_fn is None else extra_fn(ring, data, key)
-    out, metrics = training.fit(config, model, data, key, extra_loss=extra)
+    out, metrics = model_fit.fit(config, model, data, key, extra_loss=extra)
     return out.params, metrics
 
   t0 = time.perf_counter()

@@ -78,7 +78,7 @@ def table(rows: list[dict]) -> str:
 
 
 def plot(path: str, rows: list[dict], title: str) -> None:
-  from lazyrl import plotting  # sets the Agg backend
+  from lazyrl.run import plotting  # sets the Agg backend
   import matplotlib
   import matplotlib.ticker
   import matplotlib.pyplot as plt
@@ -125,7 +125,7 @@ def main(argv=None) -> int:
   except ValueError as e:
     print(f"seeds_scaling.py: error: {e}", file=sys.stderr)
     return 2
-  from lazyrl.logging import atomic_write_bytes
+  from lazyrl.util.files import atomic_write_bytes
   rows, left = same_commit(rows, args.commit)
   if not rows:
     print(f"seeds_scaling.py: error: no iteration_{args.env}_{args.algo}_*seeds_{args.device}"

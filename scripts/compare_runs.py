@@ -19,8 +19,9 @@ import sys
 
 import numpy as np
 
-from lazyrl import logging as lzlog
-from lazyrl import plotting
+from lazyrl.run import metrics_log as lzlog
+from lazyrl.run import plotting
+from lazyrl.util.files import atomic_write_bytes
 
 PDAM = plotting.PDAM_PANEL
 
@@ -119,7 +120,7 @@ def main(argv=None) -> int:
   with_pdam = all(all(k in rows[0] for k in PDAM) for rows in runs.values())
   if with_pdam:
     text += "\nPDAM terms (paper Lemma 4.1, reward signs), same epochs:\n\n" + summary(runs, list(PDAM), best=False)
-  lzlog.atomic_write_bytes(os.path.join(args.out, "compare.md"), text.encode())
+  atomic_write_bytes(os.path.join(args.out, "compare.md"), text.encode())
   plotting.plot_runs(os.path.join(args.out, "compare.png"), runs, metrics + (list(PDAM) if with_pdam else []), title)
   print(text)
   print(f"wrote {os.path.join(args.out, 'compare.md')} and compare.png")

@@ -30,7 +30,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parse_args(argv=None):
-    from lazyrl.cli import int_at_least  # pylint: disable=import-outside-toplevel
+    from lazyrl.run.cli import int_at_least  # pylint: disable=import-outside-toplevel
     p = _Parser(prog="exact_domains.py", description=__doc__.split("\n\n")[0])
     p.add_argument("domain", choices=DOMAINS, help="which exact domain")
     p.add_argument("--seeds", type=int_at_least("--seeds", 1), default=10, help="number of seeds (default 10)")
@@ -85,7 +85,7 @@ def main(argv=None):
     jax.config.update("jax_enable_x64", True)
     from tqdm import tqdm
 
-    from lazyrl.algorithms.exact import experiments, plots, report
+    from lazyrl.exact import experiments, plots, report
 
     def progress(label, total):
         return None if args.quiet else tqdm(total=total, desc=label, unit="it", leave=True)

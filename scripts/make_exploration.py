@@ -41,7 +41,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parse_args(argv):
-  from lazyrl.cli import int_at_least, positive_float  # pylint: disable=import-outside-toplevel
+  from lazyrl.run.cli import int_at_least, positive_float  # pylint: disable=import-outside-toplevel
   p = _Parser(description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, help="env name (halfcheetah, hopper, walker2d, ant, humanoid, pointmaze)")
   p.add_argument("--expert", help="expert folder (or its expert.json) to use instead of training; "
@@ -94,7 +94,7 @@ def _trainer_overrides(args, trainer: str) -> dict | None:
   signature) plus --num-envs."""
   import inspect  # pylint: disable=import-outside-toplevel
   import importlib  # pylint: disable=import-outside-toplevel
-  from lazyrl.experts import TRAINERS  # pylint: disable=import-outside-toplevel
+  from lazyrl.datasets.experts import TRAINERS  # pylint: disable=import-outside-toplevel
   for other in TRAINERS:
     if other != trainer and getattr(args, f"{other}_overrides"):
       raise UsageError(f"--{other}-overrides applies to --trainer {other}, not {trainer}")
@@ -144,7 +144,7 @@ def main(argv=None) -> int:
       registry.check_mjx_solver(args.mjx_solver, args.backend)
     except LazyRLError as e:
       raise UsageError(f"--mjx-solver: {e}") from None
-    from lazyrl.data import exploration  # pylint: disable=import-outside-toplevel
+    from lazyrl.datasets import format as exploration  # pylint: disable=import-outside-toplevel
 
     if args.check:
       _, meta = exploration.read_exploration_file(args.check, args.env)
@@ -154,7 +154,7 @@ def main(argv=None) -> int:
     if args.env == "pointmaze":
       return _pointmaze(args, exploration)
 
-    from lazyrl import experts  # pylint: disable=import-outside-toplevel
+    from lazyrl.datasets import experts  # pylint: disable=import-outside-toplevel
 
     if args.env not in experts.EXPERT_ENVS:
       raise UsageError(f"env {args.env!r} has no expert recipe; choices: {', '.join(experts.EXPERT_ENVS)}")
@@ -232,15 +232,15 @@ def main(argv=None) -> int:
 def _pointmaze(args, exploration) -> int:
   if (args.expert or args.train_only or args.expert_out or args.minutes or args.timesteps or args.num_envs
       or args.trainer or args.ppo_overrides or args.sac_overrides):
-    raise UsageError("pointmaze has no expert: its dataset comes from lazyrl.maze_exploration; drop "
+    raise UsageError("pointmaze has no expert: its dataset comes from lazyrl.datasets.maze_waypoints; drop "
                      "--expert/--train-only/--expert-out/--minutes/--timesteps/--num-envs/--trainer/"
                      "--ppo-overrides/--sac-overrides")
   if not args.out:
     raise UsageError("--out FILE is required")
   _check_new_file(args.out, args.overwrite, "--out")
-  from lazyrl import maze_exploration  # pylint: disable=import-outside-toplevel
-  samples = args.samples or getattr(maze_exploration, "DEFAULT_SAMPLES", 10000)
-  arrays, meta = maze_exploration.make_dataset(samples, args.seed)
+  from lazyrl.datasets import maze_waypoints  # pylint: disable=import-outside-toplevel
+  samples = args.samples or getattr(maze_waypoints, "DEFAULT_SAMPLES", 10000)
+  arrays, meta = maze_waypoints.make_dataset(samples, args.seed)
   meta = dict(meta)
   meta.setdefault("env", "pointmaze")
   meta.setdefault("seed", args.seed)

@@ -9,7 +9,7 @@
 
 Writes ``config.json``, ``metrics.csv`` (a row per seed per epoch), ``curve.png`` and orbax
 checkpoints into ``--out``. Several ``--algo`` values train in one process, epochs in turn
-(``lazyrl.runner.train_interleaved``: same epochs for every run, imports and dataset paid once),
+(``lazyrl.run.runner.train_interleaved``: same epochs for every run, imports and dataset paid once),
 each into ``--out/ENV-ALGO``; ``--resume`` of that parent folder continues them all.
 ``--budget-minutes`` stops before an epoch (a round) that would overrun it. Bad flags: one line on
 stderr, exit code 2.
@@ -29,7 +29,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser():
-  from lazyrl.cli import int_at_least, positive_float
+  from lazyrl.run.cli import int_at_least, positive_float
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import BACKENDS, env_names
   p = _Parser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -77,10 +77,10 @@ def main(argv=None) -> int:
   parser = build_parser()
   args = parser.parse_args(argv)
   from lazyrl import config as cfg
-  from lazyrl import runner
-  from lazyrl import sharding
-  from lazyrl.data.exploration import load_exploration
-  from lazyrl.cache import enable_compilation_cache
+  from lazyrl.run import runner
+  from lazyrl.run import sharding
+  from lazyrl.datasets.format import load_exploration
+  from lazyrl.util.cache import enable_compilation_cache
   from lazyrl.errors import LazyRLError
 
   try:

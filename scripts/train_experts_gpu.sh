@@ -29,7 +29,7 @@ HARD=${LAZYRL_EXPERT_HARD_SECONDS:-530}  # no training process outlives this (th
 declare -A MINUTES=([humanoid]=7.4 [ant]=7.0 [halfcheetah]=6.6 [walker2d]=6.4 [hopper]=6.0)
 mkdir -p "$OUTDIR" "$WORK"
 # Train from a frozen copy of the package whose __init__ imports nothing, so that the campaign does
-# not depend on the engine modules (lazyrl.experts needs only envs, data and errors).
+# not depend on the engine modules (lazyrl.datasets.experts needs only envs, data and errors).
 SNAP=$WORK/.src
 rm -rf "$SNAP" && mkdir -p "$SNAP" && cp -r src/lazyrl "$SNAP/lazyrl"
 echo '"""lazyrl (frozen copy for the expert campaign)."""' >"$SNAP/lazyrl/__init__.py"

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 
 import lazyrl
-from lazyrl.data.exploration import from_arrays
+from lazyrl.datasets.format import from_arrays
 from lazyrl.envs import registry
 
 TINY = dict(num_steps=200, epoch_length=20, episode_length=15, freq_train_model=10,

@@ -29,9 +29,9 @@ if _cache:
 jax.config.update("jax_log_compiles", True)  # counted below: one compilation per program
 
 import lazyrl  # noqa: E402
-from lazyrl import checkpoint, runner, sharding  # noqa: E402
-from lazyrl import logging as runlog  # noqa: E402
-from lazyrl.algorithms import mbrl  # noqa: E402
+from lazyrl.run import checkpoint, runner, sharding  # noqa: E402
+from lazyrl.run import metrics_log as runlog  # noqa: E402
+from lazyrl.engine import mbrl  # noqa: E402
 
 from engine_helpers import TINY, random_arrays  # noqa: E402
 

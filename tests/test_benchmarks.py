@@ -190,7 +190,7 @@ def test_iteration_time_keeps_the_epoch_when_only_the_floor_runs_out_of_memory(m
   compile time and peak memory are still the result (``floor_out_of_memory``), not lost."""
   import jax
   from lazyrl import config as cfg
-  from lazyrl import runner
+  from lazyrl.run import runner
 
   class FakeCompiled:
     def __call__(self, states):

@@ -120,7 +120,7 @@ def test_resume_of_a_damaged_run_file(tmp_path, capsys):
 def test_a_larger_exploration_dataset_is_used_whole(capsys):
   """``--exploration pointmaze:50000`` with the preset's expert_size 10000 trains on all 50000 rows."""
   from lazyrl import config as cfg
-  from lazyrl.data.exploration import from_arrays
+  from lazyrl.datasets.format import from_arrays
   config = cfg.make_config("pointmaze", "mbpo-sysid", num_sac_updates_per_step=3)
   big = from_arrays(random_arrays("pointmaze", n=config.nu_size + 500), {"env": "pointmaze", "source": "test"})
   grown = train_script._expert_size_from_dataset(cfg, config, {"num_sac_updates_per_step": 3}, big)

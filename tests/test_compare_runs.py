@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from lazyrl import logging as lzlog
+from lazyrl.run import metrics_log as lzlog
 
 _spec = importlib.util.spec_from_file_location(
     "compare_runs", os.path.join(os.path.dirname(__file__), "..", "scripts", "compare_runs.py"))

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import lazyrl
-from lazyrl import runner
-from lazyrl.algorithms import mbrl
+from lazyrl.run import runner
+from lazyrl.engine import mbrl
 
 from engine_helpers import exploration, single_init, single_step, tiny_config
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from lazyrl.envs import locomotion, registry
-from lazyrl.jax_utils import strong
+from lazyrl.util.jax_utils import strong
 
 from engine_helpers import exploration, single_init, single_step, tiny_config
 

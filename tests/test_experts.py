@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lazyrl import experts
+from lazyrl.datasets import by_name, experts
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
 
@@ -139,25 +139,19 @@ def test_bad_expert_description(expert_copy):
 
 def test_default_dataset_path_errors(monkeypatch, tmp_path):
   with pytest.raises(ExplorationError, match="unknown env 'nope'"):
-    experts.default_dataset_path("nope")
+    by_name.default_dataset_path("nope")
   with pytest.raises(ExplorationError, match="samples must be a positive integer"):
-    experts.default_dataset_path("ant", 0)
+    by_name.default_dataset_path("ant", 0)
   monkeypatch.setattr(experts, "ASSETS_DIR", tmp_path)  # no shipped experts at all
   with pytest.raises(ExplorationError, match="no shipped expert for env 'ant'.*make_exploration.py --env ant"):
-    experts.default_dataset_path("ant")
+    by_name.default_dataset_path("ant")
   assert experts.shipped_experts() == ()
 
 
 def test_default_dataset_path_delegates_pointmaze(monkeypatch):
-  import sys
-  import types
-  fake = types.ModuleType("lazyrl.maze_exploration")
-  fake.default_dataset_path = lambda samples=None: f"/maze/{samples}"
-  monkeypatch.setitem(sys.modules, "lazyrl.maze_exploration", fake)
-  import lazyrl
-  monkeypatch.setattr(lazyrl, "maze_exploration", fake, raising=False)
-  assert experts.default_dataset_path("pointmaze") == "/maze/None"
-  assert experts.default_dataset_path("pointmaze", 50000) == "/maze/50000"
+  monkeypatch.setattr(by_name.maze_waypoints, "default_dataset_path", lambda samples=None: f"/maze/{samples}")
+  assert by_name.default_dataset_path("pointmaze") == "/maze/None"
+  assert by_name.default_dataset_path("pointmaze", 50000) == "/maze/50000"
 
 
 def test_default_samples():
@@ -254,14 +248,14 @@ def test_cli_expert_of_another_env(cli, capsys, tmp_path, expert_copy):
 
 @pytest.mark.parametrize("setting", ["dir", "off"])
 def test_compilation_cache_is_enabled_in_the_chosen_directory(setting, tmp_path):
-  """``lazyrl.cache.enable_compilation_cache`` (what train.py calls) in a fresh process: programs
+  """``lazyrl.util.cache.enable_compilation_cache`` (what train.py calls) in a fresh process: programs
   land in ``$LAZYRL_COMPILE_CACHE``; ``off`` leaves JAX's cache off. (This test process has its own
   cache configured, which the function keeps: checked last.)"""
   import subprocess
   import sys as _sys
-  from lazyrl.cache import enable_compilation_cache
+  from lazyrl.util.cache import enable_compilation_cache
   target = tmp_path / "jit-cache"
-  code = ("import jax; from lazyrl.cache import enable_compilation_cache as e; d = e(); "
+  code = ("import jax; from lazyrl.util.cache import enable_compilation_cache as e; d = e(); "
           "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0); "
           "jax.block_until_ready(jax.jit(lambda x: x * 2 + 1)(1.0)); print(d)")
   env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}

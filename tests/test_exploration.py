@@ -15,9 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lazyrl import experts
-from lazyrl.data import exploration
-from lazyrl.data.exploration import KEYS
+from lazyrl.datasets import by_name, experts
+from lazyrl.datasets import format as exploration
+from lazyrl.datasets.format import KEYS
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
 
@@ -93,7 +93,7 @@ def test_metadata_round_trip(dataset, tmp_path):
   for k in ("env", "seed", "expert_sha256", "expert_return", "dataset_mean_episode_return", "source",
             "samples", "backend"):
     assert m[k] == meta[k], k
-  ex = exploration.load_exploration(str(path), env=ENV)
+  ex = by_name.load_exploration(str(path), env=ENV)
   assert len(ex) == N and ex.env == ENV and ex.metadata["checksum"] == sha
   assert isinstance(ex.observations, jax.Array)
 
@@ -117,17 +117,17 @@ def test_checksum_failure_detection(dataset, tmp_path):
   r[3] += 1.0
   _rewrite(path, bad, arrays={"rewards": r})
   with pytest.raises(ExplorationError, match="checksum mismatch"):
-    exploration.load_exploration(str(bad))
+    by_name.load_exploration(str(bad))
   trunc = tmp_path / "trunc.npz"
   trunc.write_bytes(path.read_bytes()[: os.path.getsize(path) // 2])
   with pytest.raises(ExplorationError, match="unreadable or truncated"):
-    exploration.load_exploration(str(trunc))
+    by_name.load_exploration(str(trunc))
   with pytest.raises(ExplorationError, match="made for env 'hopper', not 'walker2d'"):
-    exploration.load_exploration(str(path), env="walker2d")
+    by_name.load_exploration(str(path), env="walker2d")
   lay = tmp_path / "layout.npz"
   _rewrite(path, lay, meta={"observation_layout": "gym-hopper-v2"})
   with pytest.raises(ExplorationError, match="observation layout"):
-    exploration.load_exploration(str(lay))
+    by_name.load_exploration(str(lay))
   assert zipfile.is_zipfile(path)  # the original is untouched
 
 
@@ -158,25 +158,25 @@ def test_cli_out_is_a_directory(tmp_path, capsys):
 
 def test_default_dataset_cached(monkeypatch, tmp_path, expert, dataset):
   monkeypatch.setenv("LAZYRL_CACHE_DIR", str(tmp_path))
-  path = experts.default_dataset_path(ENV, N)
+  path = by_name.default_dataset_path(ENV, N)
   assert path.startswith(str(tmp_path)) and os.path.exists(path)
   name = os.path.basename(path)
   assert expert.checksum[:16] in name and f"n{N}" in name and "seed0" in name
   mtime = os.path.getmtime(path)
-  assert experts.default_dataset_path(ENV, N) == path and os.path.getmtime(path) == mtime
-  ex = exploration.load_exploration(f"{ENV}:{N}")
+  assert by_name.default_dataset_path(ENV, N) == path and os.path.getmtime(path) == mtime
+  ex = by_name.load_exploration(f"{ENV}:{N}")
   assert len(ex) == N and ex.metadata["expert_sha256"] == expert.checksum
   # made with the same seed and rollout as the fixture: identical data
   np.testing.assert_array_equal(np.asarray(ex.actions), dataset[0]["actions"])
   # a corrupted cache file is detected on load, and the default path rebuilds it
   _rewrite(path, path, arrays={"rewards": np.zeros(N, np.float32) + 7})
   with pytest.raises(ExplorationError, match="checksum mismatch"):
-    exploration.load_exploration(path)
-  ex = exploration.load_exploration(f"{ENV}:{N}")
+    by_name.load_exploration(path)
+  ex = by_name.load_exploration(f"{ENV}:{N}")
   np.testing.assert_array_equal(np.asarray(ex.rewards), dataset[0]["rewards"])
   with open(path, "r+b") as f:  # truncated
     f.truncate(os.path.getsize(path) // 3)
-  assert len(exploration.load_exploration(f"{ENV}:{N}")) == N
+  assert len(by_name.load_exploration(f"{ENV}:{N}")) == N
 
 
 # ---- loading into lazyrl.init for every env ------------------------------------------------------
@@ -210,7 +210,7 @@ def test_load_into_init(env, tmp_path):
   n = experts.default_samples(env) if env != "pointmaze" else 10000
   path = tmp_path / f"{env}.npz"
   exploration.save_exploration(path, _synthetic(env, n), {"env": env, "seed": 0, "source": "synthetic"})
-  ex = exploration.load_exploration(str(path), env=env)
+  ex = by_name.load_exploration(str(path), env=env)
   config = lazyrl.make_config(env, algo="lamps")
   state = lazyrl.init(config, jax.random.key(0), ex)
   assert state is not None
@@ -221,7 +221,7 @@ def test_load_into_init(env, tmp_path):
 @pytest.mark.parametrize("env", experts.EXPERT_ENVS)
 def test_default_dataset_into_init(env):
   import lazyrl  # pylint: disable=import-outside-toplevel
-  ex = exploration.load_exploration(env)
+  ex = by_name.load_exploration(env)
   assert len(ex) == experts.default_samples(env)
   assert ex.metadata["env"] == env and ex.metadata["expert_sha256"] == experts.load_expert(env).checksum
   if hasattr(lazyrl, "init") and hasattr(lazyrl, "make_config"):

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from lazyrl.algorithms.exact import buffer as buf_lib
-from lazyrl.algorithms.exact import helicopter as H
-from lazyrl.algorithms.exact import helicopter_fit as hfit
-from lazyrl.control import FeedForwardController
-from lazyrl.envs import helicopter as heli
+from lazyrl.exact import buffer as buf_lib
+from lazyrl.exact import helicopter as H
+from lazyrl.exact import helicopter_fit as hfit
+from lazyrl.exact.control import FeedForwardController
+from lazyrl.exact.envs import helicopter as heli
 
 
 @pytest.fixture(autouse=True)

@@ -1,8 +1,8 @@
 """Exact performance-difference identities of the paper (§3–4, App. A) on random finite MDPs.
 
-Discounted infinite horizon, cost notation (see lazyrl.finite_mdp). Left-hand sides are computed by
+Discounted infinite horizon, cost notation (see lazyrl.exact.finite_mdp). Left-hand sides are computed by
 an independent numpy float64 reference (truncated power series of state distributions), right-hand
-sides by lazyrl.finite_mdp (linear solves); they must agree to ~1e-10.
+sides by lazyrl.exact.finite_mdp (linear solves); they must agree to ~1e-10.
 """
 
 import jax
@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lazyrl import finite_mdp as fm
+from lazyrl.exact import finite_mdp as fm
 
 
 @pytest.fixture(autouse=True)

@@ -7,8 +7,8 @@ import os
 import pytest
 
 import lazyrl
-from lazyrl import logging as lzlog
-from lazyrl import runner
+from lazyrl.run import metrics_log as lzlog
+from lazyrl.run import runner
 
 from engine_helpers import TINY, exploration, random_arrays, run_main, tiny_config
 

@@ -1,4 +1,4 @@
-"""Deep LAMPS-MM (lazyrl.algorithms.mm) and the PDAM diagnostics switch, on tiny configs.
+"""Deep LAMPS-MM (lazyrl.engine.mm) and the PDAM diagnostics switch, on tiny configs.
 
 * lamps-mm runs, fills its ring of value functions (masked until filled: no value term in epoch 0),
   adds a finite value-moment loss afterwards, and is traced once for all its epochs;
@@ -11,10 +11,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lazyrl.agents.networks import Networks
-from lazyrl.algorithms import diagnostics, mbrl, mm
-from lazyrl.data import replay
-from lazyrl.models import ensemble
+from lazyrl.engine.networks import Networks
+from lazyrl.engine import mbrl, mm, pdam
+from lazyrl.engine import replay
+from lazyrl.engine import ensemble
 
 from engine_helpers import exploration, single_init, single_step, tiny_config
 
@@ -38,9 +38,9 @@ def test_mm_weight_zero_is_lamps_and_diagnostics_change_nothing():
   ref_state, ref = _run(tiny_config(ENV, "lamps"), 2)
   state, out = _run(tiny_config(ENV, "lamps-mm", mm_weight=0.0, pdam_diagnostics=False), 2)
   for e in range(2):
-    assert set(diagnostics.METRICS) <= set(ref[e]) and all(np.isfinite(ref[e][k]) for k in diagnostics.METRICS)
+    assert set(pdam.METRICS) <= set(ref[e]) and all(np.isfinite(ref[e][k]) for k in pdam.METRICS)
     assert not any(k.startswith("pdam_") for k in out[e])
-    assert set(out[e]) == set(ref[e]) - set(diagnostics.METRICS)
+    assert set(out[e]) == set(ref[e]) - set(pdam.METRICS)
     for k in out[e]:
       np.testing.assert_array_equal(out[e][k], ref[e][k], err_msg=f"{k} epoch {e}")
   for a, b in zip(jax.tree.leaves((state.sac, state.model, state.sac_buffer, state.replay, state.env_state)),
@@ -65,7 +65,7 @@ def test_lamps_mm_epochs_ring_and_one_trace():
     if not filled:
       first = {k: np.asarray(v) for k, v in m.items()}
     assert all(np.isfinite(float(v)) for v in m.values()), m
-    assert set(diagnostics.METRICS) <= set(m)
+    assert set(pdam.METRICS) <= set(m)
     filled.append(np.asarray(state.mm_values.filled).tolist())
     extra.append(float(m["model_extra_loss"]))
   assert mbrl.TRACE_COUNT["lamps_step"] - before == 1

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lazyrl.algorithms.exact import lds as L
-from lazyrl.envs import lds
+from lazyrl.exact import lds as L
+from lazyrl.exact.envs import lds
 
 
 @pytest.fixture(autouse=True)
@@ -104,7 +104,7 @@ def test_mle_fit_matches_least_squares():
     A_true = rng.normal(size=(5, 5)) * 0.5
     xn = x @ A_true.T + u @ rng.normal(size=(1, 5)) + 0.01 * rng.normal(size=(N, 5))
     data = {"x": jnp.asarray(x), "u": jnp.asarray(u), "x_next": jnp.asarray(xn), "t": jnp.zeros(N, int)}
-    from lazyrl.algorithms.exact import buffer as buf_lib
+    from lazyrl.exact import buffer as buf_lib
 
     buf = buf_lib.Buffer(data, jnp.asarray(N))
     theta = jax.jit(lambda b: L.fit(L.LdsConfig(algo="sysid", gtol=1e-10), b, None, None))(buf)

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import lazyrl
-from lazyrl.agents import disadvantage, sac
-from lazyrl.agents.networks import Networks, tanh_gaussian_sample
-from lazyrl.models import ensemble
+from lazyrl.engine import disadvantage, sac
+from lazyrl.engine.networks import Networks, tanh_gaussian_sample
+from lazyrl.engine import ensemble
 
 OBS, ACT, H, B = 5, 3, 16, 32
 

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lazyrl.control import (FeedForwardController, IlqrConfig, identity_cost, ilqr, linearize, lqr_backward_tv,
+from lazyrl.exact.control import (FeedForwardController, IlqrConfig, identity_cost, ilqr, linearize, lqr_backward_tv,
                             riccati_ltv, rollout)
-from lazyrl.envs import helicopter as heli
+from lazyrl.exact.envs import helicopter as heli
 
 
 @pytest.fixture(autouse=True)

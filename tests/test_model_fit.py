@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import lazyrl
-from lazyrl.data import replay
-from lazyrl.models import ensemble, training
+from lazyrl.engine import replay
+from lazyrl.engine import ensemble, model_fit
 
 OBS, ACT, N = 3, 2, 2000
 
@@ -39,8 +39,8 @@ def fitted():
   A, c, data = linear_system()
   cfg = config()
   ring = ring_of(data, storage=2500)  # storage larger than the data: masks must hold
-  model = training.init_model(cfg, jax.random.key(0), OBS, ACT)
-  fit = jax.jit(training.fit, static_argnums=0)
+  model = model_fit.init_model(cfg, jax.random.key(0), OBS, ACT)
+  fit = jax.jit(model_fit.fit, static_argnums=0)
   model, metrics = fit(cfg, model, ring, jax.random.key(1))
   for i in range(2):  # more fit calls keep improving (Adam state persists)
     model, metrics = fit(cfg, model, ring, jax.random.key(2 + i))
@@ -54,7 +54,7 @@ def test_recovers_linear_gaussian_system(fitted):
   act = rng.uniform(-1, 1, size=(500, ACT))
   z = np.concatenate([obs, act], -1)
   x = model.normalizer(jnp.asarray(z, jnp.float32))
-  mean, logvar = ensemble.forward(training.ensemble.take_members(model.params, model.elites), x,
+  mean, logvar = ensemble.forward(model_fit.ensemble.take_members(model.params, model.elites), x,
                                   cfg.model_min_logvar, cfg.model_max_logvar)
   true = np.concatenate([z @ A, (z @ c)[:, None]], -1)
   err = np.mean((np.asarray(mean) - true) ** 2)
@@ -68,8 +68,8 @@ def test_recovers_linear_gaussian_system(fitted):
 def test_early_stopping_and_cap():
   _, _, data = linear_system(n=400)
   cfg = config(num_epochs_train_model=2)
-  model = training.init_model(cfg, jax.random.key(0), OBS, ACT)
-  _, m = jax.jit(training.fit, static_argnums=0)(cfg, model, ring_of(data, 400), jax.random.key(1))
+  model = model_fit.init_model(cfg, jax.random.key(0), OBS, ACT)
+  _, m = jax.jit(model_fit.fit, static_argnums=0)(cfg, model, ring_of(data, 400), jax.random.key(1))
   assert float(m["model_train_epochs"]) == 2.0
 
 
@@ -77,11 +77,11 @@ def test_elites_are_the_best_holdout_members():
   """Sabotage two members; with training disabled they stay bad and must not be elites."""
   _, _, data = linear_system(n=500)
   cfg = config(model_lr=1e-12, patience=1, ensemble_size=6, num_elites=4)
-  model = training.init_model(cfg, jax.random.key(0), OBS, ACT)
+  model = model_fit.init_model(cfg, jax.random.key(0), OBS, ACT)
   params = model.params
   params[-1] = {"w": params[-1]["w"].at[jnp.array([1, 3])].multiply(50.0), "b": params[-1]["b"]}
   model = model.replace(params=params)
-  out, _ = jax.jit(training.fit, static_argnums=0)(cfg, model, ring_of(data, 500), jax.random.key(1))
+  out, _ = jax.jit(model_fit.fit, static_argnums=0)(cfg, model, ring_of(data, 500), jax.random.key(1))
   elites = set(np.asarray(out.elites).tolist())
   assert elites.isdisjoint({1, 3}) and len(elites) == 4
   # and they are ordered by an independent holdout-style score on all data
@@ -98,7 +98,7 @@ def test_holdout_score_chunked_matches_numpy(count):
   sizes that do and do not divide the width, and chunk 0 (one masked pass) agrees."""
   _, _, data = linear_system(n=600)
   cfg = config()
-  model = training.init_model(cfg, jax.random.key(3), OBS, ACT)
+  model = model_fit.init_model(cfg, jax.random.key(3), OBS, ACT)
   x = jnp.asarray(np.concatenate([data["obs"], data["action"]], -1), jnp.float32)
   y = jnp.asarray(np.concatenate([data["next_obs"] - data["obs"], data["reward"][:, None]], -1), jnp.float32)
   idx = jnp.asarray(np.random.default_rng(0).permutation(600)[:500], jnp.int32)   # width 500
@@ -110,7 +110,7 @@ def test_holdout_score_chunked_matches_numpy(count):
     if i < len(params64) - 1:
       h = h / (1.0 + np.exp(-h))  # silu (mbrl-lib's swish)
   want = np.mean((h[..., : OBS + 1] - np.asarray(y, np.float64)[np.asarray(idx)[:count]]) ** 2, axis=(1, 2))
-  score = jax.jit(training.holdout_score, static_argnums=(4, 5, 6))
+  score = jax.jit(model_fit.holdout_score, static_argnums=(4, 5, 6))
   for chunk in (0, 64, 100, 499, 500, 4096):
     got = np.asarray(score(model.params, x[idx], y[idx], jnp.int32(count), chunk, cfg.model_min_logvar,
                            cfg.model_max_logvar))
@@ -124,8 +124,8 @@ def test_fit_same_with_chunked_and_full_holdout():
   outs = []
   for chunk in (0, 32):
     cfg = config(model_score_chunk=chunk, num_epochs_train_model=6)
-    model = training.init_model(cfg, jax.random.key(0), OBS, ACT)
-    outs.append(jax.jit(training.fit, static_argnums=0)(cfg, model, ring, jax.random.key(1)))
+    model = model_fit.init_model(cfg, jax.random.key(0), OBS, ACT)
+    outs.append(jax.jit(model_fit.fit, static_argnums=0)(cfg, model, ring, jax.random.key(1)))
   (a, ma), (b, mb) = outs
   assert np.array_equal(np.asarray(a.elites), np.asarray(b.elites))
   assert float(ma["model_train_epochs"]) == float(mb["model_train_epochs"])
@@ -139,5 +139,5 @@ def test_holdout_split_counts(n, ratio):
   cfg = config(validation_ratio=ratio)
   n_val = int(n * ratio)
   want = (n - n_val, n - n_val, n_val) if n_val > 0 else (n, 0, n)
-  got = tuple(int(v) for v in training.holdout_split(cfg, jnp.int32(n)))
+  got = tuple(int(v) for v in model_fit.holdout_split(cfg, jnp.int32(n)))
   assert got == want

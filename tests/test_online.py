@@ -1,11 +1,11 @@
-"""Hedge / FTL / FTRL (lazyrl.online) against hand computations."""
+"""Hedge / FTL / FTRL (lazyrl.exact.online) against hand computations."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lazyrl import online
+from lazyrl.exact import online
 
 
 @pytest.fixture(autouse=True)

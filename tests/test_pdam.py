@@ -1,9 +1,9 @@
-"""PDAM estimators (lazyrl.pdam, paper Lemma 4.1) against exact finite-MDP computations.
+"""PDAM estimators (lazyrl.engine.pdam, paper Lemma 4.1) against exact finite-MDP computations.
 
 The deep diagnostics call the same pure functions with networks and the Gaussian ensemble; here
 they get tabular callables (Q, V, E_{M̂}V as float64 arrays of a random finite MDP). With weights
 equal to the exact occupancy of every (s, a, s') triple each estimator is an exact expectation, so
-it must match lazyrl.finite_mdp's exact PDAM terms (reward signs, module docstring of lazyrl.pdam),
+it must match lazyrl.exact.finite_mdp's exact PDAM terms (reward signs, module docstring of lazyrl.engine.pdam),
 and the three terms, scaled as in the lemma, must add up to the true performance difference from
 an independent numpy float64 reference (power series of state distributions).
 """
@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lazyrl import finite_mdp as fm
-from lazyrl import pdam
+from lazyrl.exact import finite_mdp as fm
+from lazyrl.engine import pdam
 
 from test_identities import _instance, np_occupancy, np_performance, sizes
 
@@ -67,7 +67,7 @@ def test_estimators_are_the_exact_pdam_terms(case):
   gap = Ms @ V - np.asarray(M_hat) @ V  # E_{M*}V − E_{M̂}V, [S, A]
   np.testing.assert_allclose(g_pol, (d_hat * gap).sum(), rtol=1e-10, atol=1e-12)
   np.testing.assert_allclose(g_exp, -(d_ref * gap).sum(), rtol=1e-10, atol=1e-12)
-  # The same terms in the paper's cost notation (lazyrl.finite_mdp.pdam_terms), scaled as in the lemma.
+  # The same terms in the paper's cost notation (lazyrl.exact.finite_mdp.pdam_terms), scaled as in the lemma.
   t_dis, t_ref, t_hat = (float(t) for t in fm.pdam_terms(M_hat, M_star, c, rho, pi_hat, pi_ref, gamma))
   np.testing.assert_allclose(disadv / (1 - gamma), t_dis, rtol=1e-9, atol=1e-11)
   np.testing.assert_allclose(-gamma / (1 - gamma) * g_exp, t_ref, rtol=1e-9, atol=1e-11)

@@ -13,8 +13,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from lazyrl import maze_exploration as me
-from lazyrl.data import exploration
+from lazyrl.datasets import maze_waypoints as me
+from lazyrl.datasets import by_name
+from lazyrl.datasets import format as exploration
 from lazyrl.envs import pointmaze as pm
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
@@ -281,5 +282,5 @@ def test_default_dataset_path(tmp_path, monkeypatch):
   assert me.default_dataset_path(10000) == path
   rebuilt, _ = exploration.read_exploration_file(path, "pointmaze")
   np.testing.assert_array_equal(rebuilt["observations"], arrays["observations"])
-  loaded = exploration.load_exploration("pointmaze")
+  loaded = by_name.load_exploration("pointmaze")
   assert len(loaded) == 10000 and loaded.env == "pointmaze"

@@ -17,8 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from lazyrl.data import replay
-from lazyrl.models import ensemble, rollouts
+from lazyrl.engine import replay
+from lazyrl.engine import ensemble, rollouts
 
 from engine_helpers import tiny_config
 

@@ -24,10 +24,10 @@ import orbax.checkpoint as ocp
 import pytest
 
 import lazyrl
-from lazyrl import checkpoint, runner
-from lazyrl.algorithms import mbrl
-from lazyrl.data import replay
-from lazyrl.models import rollouts, training
+from lazyrl.run import checkpoint, runner
+from lazyrl.engine import mbrl
+from lazyrl.engine import replay
+from lazyrl.engine import model_fit, rollouts
 
 from engine_helpers import TINY, random_arrays, tiny_config
 
@@ -289,7 +289,7 @@ def test_injected_nan_prediction_stops_the_run_and_keeps_the_last_good_checkpoin
 def test_rollout_flags_nonfinite_predictions():
   """``branched_rollout(with_finite=True)``: ok iff every stored next observation and reward is finite."""
   cfg = tiny_config("halfcheetah", "lamps")
-  model = training.init_model(cfg, jax.random.key(0), 3, 1)
+  model = model_fit.init_model(cfg, jax.random.key(0), 3, 1)
   policy = lambda obs, key: (jnp.zeros((obs.shape[0], 1)), jnp.zeros(obs.shape[0]))
   spec = {"obs": ((3,), jnp.float32), "action": ((1,), jnp.float32), "reward": ((), jnp.float32),
           "next_obs": ((3,), jnp.float32), "done": ((), jnp.bool_)}

@@ -3,7 +3,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lazyrl.data import replay
+from lazyrl.engine import replay
 
 SPEC = {"x": ((), jnp.float32)}
 

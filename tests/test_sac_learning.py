@@ -4,8 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import lazyrl
-from lazyrl.agents import sac
-from lazyrl.agents.networks import Networks
+from lazyrl.engine import sac
+from lazyrl.engine.networks import Networks
 
 
 def test_sac_learns_to_drive_a_point_to_the_origin():

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 import pytest
 
-from lazyrl import sharding
+from lazyrl.run import sharding
 from lazyrl.errors import LazyRLError
 
 from engine_helpers import run_main

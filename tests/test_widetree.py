@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lazyrl.algorithms.exact import buffer as buf_lib
-from lazyrl.algorithms.exact import widetree as W
-from lazyrl.envs import widetree as wt
+from lazyrl.exact import buffer as buf_lib
+from lazyrl.exact import widetree as W
+from lazyrl.exact.envs import widetree as wt
 
 
 @pytest.fixture(autouse=True)
@@ -110,7 +110,7 @@ def test_cli_rejects_bad_input_with_one_line(argv, capsys):
 
 def test_run_domain_layout_and_claims():
     """JSON layout of run_domain, and the paper's claim: LAMPS-MM's weight goes to M^good, SysID's to M^bad."""
-    from lazyrl.algorithms.exact import experiments, report
+    from lazyrl.exact import experiments, report
 
     args = _script().parse_args(["widetree", "--seeds", "4", "--iterations", "60", "--out", "unused"])
     assert (args.domain, args.seeds, args.iterations) == ("widetree", 4, 60)

@@ -7,13 +7,14 @@ Public API::
     state = lazyrl.init(config, jax.random.key(0), exploration)  # one seed's training state
     state, metrics = jax.jit(lazyrl.lamps_step, static_argnums=0)(config, state)   # one epoch
 """
-from lazyrl.algorithms.mbrl import TrainingState, evaluate, init, lamps_step
+from lazyrl.engine.mbrl import TrainingState, evaluate, init, lamps_step
 from lazyrl.config import ALGOS, Config, make_config
-from lazyrl.data.exploration import Exploration, load_exploration, save_exploration
+from lazyrl.datasets.by_name import load_exploration
+from lazyrl.datasets.format import Exploration, save_exploration
 from lazyrl.envs.registry import env_names, make_env
 from lazyrl.errors import CheckpointError, ExplorationError, LazyRLError
 
-__version__ = "0.1.0"
+from lazyrl.version import __version__
 
 __all__ = [
     "ALGOS", "CheckpointError", "Config", "Exploration", "ExplorationError", "LazyRLError",

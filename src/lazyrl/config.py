@@ -17,8 +17,8 @@ Paper vs public code (spec §1.2, Part 5), each behind a named field:
   ``"exploration"``: always ν (the paper's description). ``"policy_buffer"``: never ν.
 * ``algo="lamps-mm"`` (experimental, beyond the paper's deep experiments): LAMPS whose model loss
   adds ``mm_weight`` x the value-moment loss of paper Alg. 4 over the value functions of the last
-  ``mm_num_values`` epochs (``lazyrl.algorithms.mm``); LAMPS's presets. ``pdam_*`` fields control
-  the PDAM diagnostics (paper Lemma 4.1, ``lazyrl.pdam``) logged for every algorithm.
+  ``mm_num_values`` epochs (``lazyrl.engine.mm``); LAMPS's presets. ``pdam_*`` fields control
+  the PDAM diagnostics (paper Lemma 4.1, ``lazyrl.engine.pdam``) logged for every algorithm.
 * ``model_train_interval``: env steps between model fits. ``None`` = the code's cadence:
   ``freq_train_model // 2`` for LAMPS / MBPO-SysID (8 fits per 1000-step epoch), ``freq_train_model``
   for MBPO (spec §1.5 step 4, §1.6).
@@ -31,7 +31,7 @@ import typing
 from typing import Any, Optional
 
 from lazyrl.envs import registry
-from lazyrl.jax_utils import MATMUL_PRECISIONS
+from lazyrl.util.jax_utils import MATMUL_PRECISIONS
 from lazyrl.errors import LazyRLError
 
 ALGOS = ("lamps", "mbpo", "mbpo-sysid", "mbpo-sysid-2x", "lamps-mm")
@@ -40,7 +40,7 @@ ACTOR_STATE_SOURCES = ("mixture", "exploration", "policy_buffer")
 MM_VALUE_SAMPLINGS = ("all", "one")  # LAMPS-MM: value functions evaluated per model minibatch
 SYSID_PRESETS = ("paper", "repo")
 # What ``check_finite`` watches inside the compiled epoch; bit i of the ``nonfinite`` metric is
-# quantity i (lazyrl.algorithms.mbrl.fault_names decodes it).
+# quantity i (lazyrl.engine.mbrl.fault_names decodes it).
 NONFINITE_QUANTITIES = ("model_loss", "model_params", "model_predictions", "sac_loss", "actor_params",
                         "critic_params", "eval_return")
 
@@ -115,7 +115,7 @@ class Config:
   # lamps_step makes ``inject_nonfinite_quantity`` (one of NONFINITE_QUANTITIES) NaN.
   inject_nonfinite_epoch: int = -1
   inject_nonfinite_quantity: str = "model_loss"
-  # PDAM terms (paper Lemma 4.1, lazyrl.pdam) estimated at every epoch end.
+  # PDAM terms (paper Lemma 4.1, lazyrl.engine.pdam) estimated at every epoch end.
   pdam_diagnostics: bool = True
   pdam_batch_size: int = 1024           # rows of ν and of the policy buffer per estimate
   pdam_action_samples: int = 4          # sampled actions per V(s) (deterministic policy: its action)
@@ -138,7 +138,7 @@ class Config:
 
   @property
   def is_mm(self) -> bool:
-    """LAMPS-MM (experimental): keeps the ring of past value functions (``lazyrl.algorithms.mm``)."""
+    """LAMPS-MM (experimental): keeps the ring of past value functions (``lazyrl.engine.mm``)."""
     return self.algo == "lamps-mm"
 
   @property

@@ -1,0 +1,93 @@
+"""Exploration datasets by name: the shipped default of an env, built from its shipped expert (or,
+for pointmaze, the waypoint controller) on first use and cached in :func:`lazyrl.util.cache.cache_dir`.
+
+``load_exploration("ant")`` is the default dataset of ant, ``load_exploration("pointmaze:50000")``
+one of pointmaze's two sizes, ``load_exploration(path)`` a file (:mod:`lazyrl.datasets.format`).
+"""
+from __future__ import annotations
+
+import os
+import pathlib
+
+import numpy as np
+
+from lazyrl.datasets import experts, maze_waypoints
+from lazyrl.datasets.format import Exploration, from_arrays, read_exploration_file, save_exploration
+from lazyrl.envs import registry
+from lazyrl.errors import ExplorationError
+from lazyrl.util.cache import cache_dir
+
+
+def cached_dataset_path(env: str, expert_checksum: str, samples: int,
+                        seed: int = experts.DEFAULT_DATASET_SEED) -> pathlib.Path:
+  return cache_dir() / "exploration" / f"{env}-expert{expert_checksum[:16]}-n{samples}-seed{seed}.npz"
+
+
+def default_dataset_path(env: str, samples: int | None = None) -> str:
+  """Path of the cached default dataset of ``env``, built from the shipped expert on first use.
+
+  ``samples=None`` is the default size (:func:`lazyrl.datasets.experts.default_samples`). The file
+  name holds the expert's checksum, the sample count and the seed, so a changed expert makes a new
+  file. An existing cache file is verified (checksum, env, layout, expert, count, seed) and rebuilt if it fails; the
+  dataset's checksum is verified again by ``read_exploration_file`` on every load.
+  ``pointmaze`` is delegated to :mod:`lazyrl.datasets.maze_waypoints`.
+  """
+  if env == "pointmaze":
+    return maze_waypoints.default_dataset_path(samples)
+  if env not in registry.env_names():
+    raise ExplorationError(
+        f"unknown env {env!r}; valid choices: {', '.join(registry.env_names())}")
+  if env not in experts.EXPERT_ENVS:
+    raise ExplorationError(f"no shipped expert for env {env!r}; {experts.make_hint(env)}")
+  if samples is None:
+    samples = experts.default_samples(env)
+  if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+    raise ExplorationError(f"samples must be a positive integer, got {samples!r}")
+  expert = experts.load_expert(env)
+  path = cached_dataset_path(env, expert.checksum, int(samples))
+  if path.exists():
+    try:
+      _, meta = read_exploration_file(path, env)  # checksum, env and layout verified
+      if (meta.get("expert_sha256") == expert.checksum and meta.get("count") == int(samples)
+          and meta.get("seed") == experts.DEFAULT_DATASET_SEED):
+        return os.fspath(path)
+      why = "it was made differently"
+    except ExplorationError as e:
+      why = str(e)
+    experts.log(f"lazyrl: rebuilding the cached exploration dataset {path} ({why})")
+  else:
+    experts.log(f"lazyrl: building the exploration dataset of {env} ({samples} transitions) from its "
+        f"shipped expert; cached at {path}")
+  arrays, meta = experts.make_dataset(expert, int(samples), seed=experts.DEFAULT_DATASET_SEED)
+  save_exploration(path, arrays, meta)
+  return os.fspath(path)
+
+
+def parse_default_name(name: str) -> tuple[str, int | None] | None:
+  """``"ant"`` -> ("ant", None); ``"pointmaze:50000"`` -> ("pointmaze", 50000); a path -> None."""
+  base, _, n = name.partition(":")
+  if base not in registry.env_names() or (n and not n.isdigit()):
+    return None
+  return base, (int(n) if n else None)
+
+
+def load_exploration(path_or_env: str | os.PathLike, env: str | None = None) -> Exploration:
+  """Loads an exploration dataset: a file path, or an env name for the shipped default.
+
+  Args:
+    path_or_env: a ``.npz`` written by :func:`save_exploration`, or an env name (``"ant"``) for
+      the shipped default, optionally with a sample count (``"pointmaze:50000"``).
+    env: if given, the dataset must have been made for this env.
+  Returns:
+    An :class:`Exploration` of JAX arrays for :func:`lazyrl.init`.
+  """
+  p = os.fspath(path_or_env)
+  default = None if os.path.exists(p) else parse_default_name(p)
+  if default is not None:
+    name, samples = default
+    if env is not None and env != name:
+      raise ExplorationError(f"asked for the default dataset of {name!r} for env {env!r}")
+    env = name
+    p = default_dataset_path(name, samples)
+  arrays, meta = read_exploration_file(p, env)
+  return from_arrays(arrays, meta)

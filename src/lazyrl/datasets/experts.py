@@ -1,0 +1,722 @@
+"""Expert policies and the exploration datasets ν made from them (paper §3, spec §1.5 step 4).
+
+The paper's experts are SAC checkpoints that were never published in full, so lazyrl makes its own:
+each expert is trained with Brax's own trainer (``brax.training.agents.ppo`` or ``.sac``,
+:func:`train_expert`'s ``trainer``) on exactly the environment lazyrl trains on
+(:func:`lazyrl.envs.registry.make_env`, MJX backend, lazyrl's observation truncation, Brax's
+training wrappers with ``episode_length=1000`` and ``action_repeat=1``), and shipped inside the
+package as two small files per env:
+
+* ``assets/experts/<env>/policy.msgpack``: the observation normaliser (``mean``, ``std``) and the
+  policy network's parameters (flax msgpack);
+* ``assets/experts/<env>/expert.json``: the network description (enough to rebuild the policy with
+  Brax's network factories), the SHA-256 of ``policy.msgpack``, the evaluation return, and how it
+  was trained (steps, minutes, device, seed, command, hyperparameters).
+
+An exploration dataset is the expert's **stochastic** (sampled) actions rolled out in the real env:
+``1000 + expert_size`` transitions (11000; humanoid 51000). The rollout is one jitted function,
+vmapped over independent streams of ``episode_length`` steps; each stream resets after a true
+termination (``terminals``) or after ``episode_length`` steps (``timeouts``), and its last
+transition is flagged as a timeout too (a stream break). The default dataset of an env is built from
+the shipped expert on first use and cached (:func:`lazyrl.datasets.by_name.default_dataset_path`).
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime
+import functools
+import hashlib
+import json
+import math
+import os
+import pathlib
+import platform
+import sys
+import time
+from typing import Any, Callable, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lazyrl.envs import registry
+from lazyrl.errors import ExplorationError
+from lazyrl.util.files import atomic_write_bytes
+
+EXPERT_ENVS = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid")
+FORMAT = "lazyrl-expert"
+FORMAT_VERSION = 1
+PARAMS_FILE = "policy.msgpack"
+DESCRIPTION_FILE = "expert.json"
+ASSETS_DIR = pathlib.Path(__file__).resolve().parents[1] / "assets" / "experts"
+DEFAULT_DATASET_SEED = 0
+INITIAL_EXPLORATION = 1000  # the first 1000 expert steps also go to the model buffer (spec §1.5 step 4)
+EXPERT_SIZE = {"humanoid": 50000}  # others: 10000 (conf/overrides/lambs_*.yaml)
+
+# Brax PPO hyperparameters per env, after Brax's published training-colab settings
+# (notebooks/training.ipynb: ant, humanoid, halfcheetah; hopper/walker2d with 2048 envs instead of
+# 128 so that the GPU is used). ``num_timesteps`` is a cap; training normally stops at its wall-clock
+# budget. Evaluations (and checkpoints) come every ``epoch_steps`` env steps (default 5 PPO iterations).
+_COMMON = dict(episode_length=1000, action_repeat=1, normalize_observations=True,
+               learning_rate=3e-4, num_minibatches=32)
+PPO_HPARAMS: dict[str, dict[str, Any]] = {
+    "ant": dict(_COMMON, num_timesteps=50_000_000, reward_scaling=10.0, unroll_length=5,
+                num_updates_per_batch=4, discounting=0.97, entropy_cost=1e-2, num_envs=4096,
+                batch_size=2048),
+    "humanoid": dict(_COMMON, num_timesteps=50_000_000, reward_scaling=0.1, unroll_length=10,
+                     num_updates_per_batch=8, discounting=0.97, entropy_cost=1e-3, num_envs=2048,
+                     batch_size=1024),
+    "halfcheetah": dict(_COMMON, num_timesteps=50_000_000, reward_scaling=1.0, unroll_length=20,
+                        num_updates_per_batch=8, discounting=0.95, entropy_cost=1e-3,
+                        num_envs=2048, batch_size=512),
+    "hopper": dict(_COMMON, num_timesteps=50_000_000, reward_scaling=10.0, unroll_length=20,
+                   num_updates_per_batch=4, discounting=0.97, entropy_cost=1e-3, num_envs=2048,
+                   batch_size=1024, num_minibatches=16),
+    "walker2d": dict(_COMMON, num_timesteps=50_000_000, reward_scaling=10.0, unroll_length=20,
+                     num_updates_per_batch=4, discounting=0.97, entropy_cost=1e-3, num_envs=2048,
+                     batch_size=1024, num_minibatches=16),
+}
+# Brax SAC hyperparameters per env. hopper and walker2d are Brax's training-colab SAC settings
+# (notebooks/training.ipynb); the colab trains the other three with PPO, so their SAC presets are
+# hopper's with the reward scale of the original SAC paper (Haarnoja et al. 2018: 5; humanoid 20).
+# ``num_envs``/``batch_size``/``grad_updates_per_step`` are the GPU settings; the CPU experts of the
+# README's table used ``{"num_envs": 32, "batch_size": 256, "grad_updates_per_step": 16}`` (the same
+# update-to-data ratio, 0.5, as hopper's preset).
+_SAC_COMMON = dict(episode_length=1000, action_repeat=1, normalize_observations=True,
+                   learning_rate=6e-4, discounting=0.997, num_envs=128, batch_size=512,
+                   grad_updates_per_step=64, max_replay_size=1_048_576, min_replay_size=8192,
+                   num_timesteps=6_553_600)
+SAC_HPARAMS: dict[str, dict[str, Any]] = {
+    "hopper": dict(_SAC_COMMON, reward_scaling=30.0),
+    "walker2d": dict(_SAC_COMMON, reward_scaling=5.0, batch_size=128, grad_updates_per_step=32),
+    "halfcheetah": dict(_SAC_COMMON, reward_scaling=5.0),
+    "ant": dict(_SAC_COMMON, reward_scaling=5.0),
+    "humanoid": dict(_SAC_COMMON, reward_scaling=20.0),
+}
+TRAINERS = ("ppo", "sac")
+# The trainer make_exploration.py uses when --trainer is not given: SAC where Brax's colab uses it
+# (hopper, walker2d); PPO elsewhere, as in the colab (halfcheetah's and humanoid's shipped experts
+# are nonetheless SAC ones, trained on the CPU, that beat the PPO experts before them; see the
+# README's expert table).
+DEFAULT_TRAINER = {"hopper": "sac", "walker2d": "sac"}
+HPARAMS = {"ppo": PPO_HPARAMS, "sac": SAC_HPARAMS}
+SAC_EPOCH_STEPS = 25_000  # env steps between SAC evaluations (default of train_expert)
+# Brax's default PPO networks (make_ppo_networks): policy 4x32 swish, tanh-normal.
+DEFAULT_NETWORK = dict(policy_hidden_layer_sizes=[32, 32, 32, 32], activation="swish",
+                       distribution_type="tanh_normal", noise_std_type="scalar",
+                       init_noise_std=1.0, state_dependent_std=False, normalize_observations=True)
+# Brax's default SAC networks (make_sac_networks): 2x256 relu, tanh-normal with a learned std per
+# action (the policy outputs 2 x action_size).
+DEFAULT_SAC_NETWORK = dict(DEFAULT_NETWORK, policy_hidden_layer_sizes=[256, 256], activation="relu")
+NETWORKS = {"ppo": DEFAULT_NETWORK, "sac": DEFAULT_SAC_NETWORK}  # the network each trainer builds
+
+
+def log(msg: str) -> None:
+  print(msg, file=sys.stderr, flush=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# Expert files
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Expert:
+  """A loaded expert: its description (``expert.json``) and its parameters.
+
+  ``params`` is ``(normalizer, policy_params)`` where ``normalizer`` is a Brax ``NestedMeanStd``
+  (or ``None`` without observation normalisation), as Brax's ``make_policy`` takes them.
+  """
+
+  env: str
+  description: dict[str, Any]
+  params: tuple[Any, Any]
+  checksum: str
+  path: str = ""
+
+  @property
+  def observation_size(self) -> int:
+    return int(self.description["observation_size"])
+
+  @property
+  def action_size(self) -> int:
+    return int(self.description["action_size"])
+
+  @property
+  def evaluation(self) -> dict[str, Any]:
+    return dict(self.description.get("evaluation") or {})
+
+  def policy(self, deterministic: bool = False) -> Callable[[jax.Array, jax.Array], jax.Array]:
+    """``act(obs, key) -> action`` (obs of shape ``(obs,)`` or ``(batch, obs)``)."""
+    apply = policy_apply_fn(self.description, deterministic)
+    params = self.params
+    return lambda obs, key: apply(params, obs, key)
+
+
+def _network_key(desc: Mapping[str, Any]) -> str:
+  keys = ("algo", "observation_size", "action_size", "network")
+  return json.dumps({k: desc[k] for k in keys}, sort_keys=True)
+
+
+@functools.lru_cache(maxsize=None)
+def _networks(network_key: str):
+  """Brax networks and ``make_policy`` for a network description (cached per description)."""
+  from brax.training.acme import running_statistics  # pylint: disable=import-outside-toplevel
+  from flax import linen  # pylint: disable=import-outside-toplevel
+
+  d = json.loads(network_key)
+  net = d["network"]
+  activation = getattr(linen, net.get("activation", "swish"), None)
+  if activation is None:
+    raise ExplorationError(f"expert network activation {net.get('activation')!r} is not a flax.linen function")
+  if net.get("normalize_observations", True):
+    preprocess = running_statistics.normalize
+  else:
+    preprocess = lambda x, y: x  # noqa: E731
+  common = dict(preprocess_observations_fn=preprocess, activation=activation,
+                distribution_type=net.get("distribution_type", "tanh_normal"),
+                noise_std_type=net.get("noise_std_type", "scalar"),
+                init_noise_std=float(net.get("init_noise_std", 1.0)),
+                state_dependent_std=bool(net.get("state_dependent_std", False)))
+  obs_size, act_size = int(d["observation_size"]), int(d["action_size"])
+  if d["algo"] == "ppo":
+    from brax.training.agents.ppo import networks as ppo_networks  # pylint: disable=import-outside-toplevel
+    nets = ppo_networks.make_ppo_networks(
+        obs_size, act_size, policy_hidden_layer_sizes=tuple(net["policy_hidden_layer_sizes"]),
+        **common)
+    make_policy = ppo_networks.make_inference_fn(nets)
+  elif d["algo"] == "sac":
+    from brax.training.agents.sac import networks as sac_networks  # pylint: disable=import-outside-toplevel
+    nets = sac_networks.make_sac_networks(
+        obs_size, act_size, hidden_layer_sizes=tuple(net["policy_hidden_layer_sizes"]), **common)
+    make_policy = sac_networks.make_inference_fn(nets)
+  else:
+    raise ExplorationError(f"unknown expert algo {d['algo']!r}; expected 'ppo' or 'sac'")
+  return nets, make_policy
+
+
+def policy_apply_fn(desc: Mapping[str, Any], deterministic: bool = False):
+  """``apply(params, obs, key) -> action`` for experts of this description (pure, jittable)."""
+  _, make_policy = _networks(_network_key(desc))
+
+  def apply(params, obs, key):
+    action, _ = make_policy(params, deterministic=deterministic)(obs, key)
+    return action
+
+  return apply
+
+
+def _params_template(desc: Mapping[str, Any]):
+  nets, _ = _networks(_network_key(desc))
+  return nets.policy_network.init(jax.random.PRNGKey(0))
+
+
+def params_to_bytes(params: tuple[Any, Any]) -> bytes:
+  """Serialises ``(normalizer, policy_params)`` (normalizer: anything with ``mean``/``std``)."""
+  from flax import serialization  # pylint: disable=import-outside-toplevel
+
+  normalizer, policy = params
+  tree = {"policy": serialization.to_state_dict(jax.device_get(policy))}
+  if normalizer is not None:
+    tree["normalizer"] = {"mean": np.asarray(jax.device_get(normalizer.mean), np.float32),
+                          "std": np.asarray(jax.device_get(normalizer.std), np.float32)}
+  return serialization.msgpack_serialize(tree)
+
+
+def _check_like(template, restored, where: str) -> None:
+  t_leaves, t_def = jax.tree_util.tree_flatten(template)
+  r_leaves, r_def = jax.tree_util.tree_flatten(restored)
+  if t_def != r_def:
+    raise ExplorationError(f"{where}: policy parameters do not match the network description")
+  for a, b in zip(t_leaves, r_leaves):
+    if tuple(np.shape(a)) != tuple(np.shape(b)):
+      raise ExplorationError(
+          f"{where}: a policy parameter has shape {np.shape(b)}, the network description wants "
+          f"{np.shape(a)}")
+    if not np.all(np.isfinite(b)):
+      raise ExplorationError(f"{where}: policy parameters hold non-finite values")
+
+
+def params_from_bytes(desc: Mapping[str, Any], data: bytes, where: str = "expert"):
+  """Inverse of :func:`params_to_bytes`, checked against the description's network."""
+  from brax.training.acme import running_statistics  # pylint: disable=import-outside-toplevel
+  from flax import serialization  # pylint: disable=import-outside-toplevel
+
+  try:
+    tree = serialization.msgpack_restore(data)
+  except Exception as e:  # msgpack raises several types on truncated/garbled data
+    raise ExplorationError(f"{where}: unreadable or truncated policy file ({type(e).__name__})") from None
+  if not isinstance(tree, dict) or "policy" not in tree:
+    raise ExplorationError(f"{where}: not a lazyrl expert policy file")
+  template = _params_template(desc)
+  try:
+    policy = serialization.from_state_dict(template, tree["policy"])
+  except Exception as e:
+    raise ExplorationError(f"{where}: policy parameters do not match the network description ({type(e).__name__})") from None
+  _check_like(template, policy, where)
+  policy = jax.tree_util.tree_map(jnp.asarray, policy)
+  normalizer = None
+  if desc["network"].get("normalize_observations", True):
+    nrm = tree.get("normalizer")
+    obs = int(desc["observation_size"])
+    if (not isinstance(nrm, dict) or np.shape(nrm.get("mean")) != (obs,)
+        or np.shape(nrm.get("std")) != (obs,)):
+      raise ExplorationError(f"{where}: observation normaliser missing or not {obs}-D")
+    if not (np.all(np.isfinite(nrm["mean"])) and np.all(np.isfinite(nrm["std"]))
+            and np.all(np.asarray(nrm["std"]) > 0)):
+      raise ExplorationError(f"{where}: observation normaliser holds invalid values")
+    normalizer = running_statistics.NestedMeanStd(mean=jnp.asarray(nrm["mean"]),
+                                                  std=jnp.asarray(nrm["std"]))
+  return normalizer, policy
+
+
+def save_expert(directory: str | os.PathLike, params: tuple[Any, Any],
+                description: Mapping[str, Any]) -> str:
+  """Writes ``policy.msgpack`` and ``expert.json`` into ``directory`` (atomically, JSON last).
+
+  ``description`` needs ``env``, ``algo`` and ``network``; sizes, layout, format and the params'
+  SHA-256 are filled in. Returns the SHA-256.
+  """
+  directory = pathlib.Path(directory)
+  env = description["env"]
+  spec = registry.get_env_spec(env)
+  data = params_to_bytes(params)
+  sha = hashlib.sha256(data).hexdigest()
+  desc = dict(description)
+  desc.update(format=FORMAT, format_version=FORMAT_VERSION, env=env,
+              observation_size=spec.observation_size, action_size=spec.action_size,
+              observation_layout=spec.observation_layout, episode_length=spec.episode_length,
+              params_file=PARAMS_FILE, params_sha256=sha)
+  atomic_write_bytes(str(directory / PARAMS_FILE), data)
+  atomic_write_bytes(str(directory / DESCRIPTION_FILE),
+                (json.dumps(desc, indent=1, sort_keys=True) + "\n").encode())
+  return sha
+
+
+def expert_dir(env: str) -> pathlib.Path:
+  """Folder of the shipped expert of ``env`` (it may not exist)."""
+  return ASSETS_DIR / env
+
+
+def shipped_experts() -> tuple[str, ...]:
+  """Envs whose expert ships with the package."""
+  return tuple(e for e in EXPERT_ENVS if (expert_dir(e) / DESCRIPTION_FILE).is_file())
+
+
+def make_hint(env: str) -> str:
+  return (f"make one with 'python scripts/make_exploration.py --env {env} --out FILE' "
+          f"and pass it as the exploration file")
+
+
+def load_expert(path_or_env: str | os.PathLike, env: str | None = None) -> Expert:
+  """Loads an expert: a folder holding ``expert.json``, that file itself, or an env name (shipped).
+
+  Raises :class:`ExplorationError` (one line) when a file is missing, truncated or corrupted (the
+  params' SHA-256 is checked), or the expert was made for another env or observation layout.
+  """
+  p = os.fspath(path_or_env)
+  if not os.path.exists(p) and p in registry.env_names():
+    if p not in EXPERT_ENVS or not (expert_dir(p) / DESCRIPTION_FILE).is_file():
+      raise ExplorationError(f"no shipped expert for env {p!r}; {make_hint(p)}")
+    env = env or p
+    p = os.fspath(expert_dir(p))
+  path = pathlib.Path(p)
+  if path.is_dir():
+    path = path / DESCRIPTION_FILE
+  if not path.is_file():
+    raise ExplorationError(f"expert file {os.fspath(path)!r} does not exist")
+  where = os.fspath(path)
+  try:
+    desc = json.loads(path.read_text())
+  except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+    raise ExplorationError(f"{where}: unreadable or truncated expert description ({type(e).__name__})") from None
+  if not isinstance(desc, dict) or desc.get("format") != FORMAT:
+    raise ExplorationError(f"{where}: not a lazyrl expert description")
+  missing = [k for k in ("env", "algo", "network", "observation_size", "action_size",
+                         "params_sha256") if k not in desc]
+  if missing:
+    raise ExplorationError(f"{where}: expert description lacks {missing}")
+  if env is not None and desc["env"] != env:
+    raise ExplorationError(f"{where}: expert was made for env {desc['env']!r}, not {env!r}")
+  if desc["env"] not in registry.env_names():
+    raise ExplorationError(f"{where}: expert names unknown env {desc['env']!r}")
+  spec = registry.get_env_spec(desc["env"])
+  if desc.get("observation_layout", spec.observation_layout) != spec.observation_layout:
+    raise ExplorationError(
+        f"{where}: observation layout {desc.get('observation_layout')!r} does not match env "
+        f"{desc['env']!r} ({spec.observation_layout!r})")
+  if (int(desc["observation_size"]), int(desc["action_size"])) != (spec.observation_size, spec.action_size):
+    raise ExplorationError(
+        f"{where}: expert is for {desc['observation_size']}-D observations and "
+        f"{desc['action_size']}-D actions; env {desc['env']!r} has {spec.observation_size} and "
+        f"{spec.action_size}")
+  ppath = path.parent / desc.get("params_file", PARAMS_FILE)
+  try:
+    data = ppath.read_bytes()
+  except OSError:
+    raise ExplorationError(f"expert policy file {os.fspath(ppath)!r} does not exist or is unreadable") from None
+  sha = hashlib.sha256(data).hexdigest()
+  if sha != desc["params_sha256"]:
+    raise ExplorationError(f"{os.fspath(ppath)}: checksum mismatch (the expert file is corrupted or was edited)")
+  params = params_from_bytes(desc, data, where=os.fspath(ppath))
+  return Expert(env=desc["env"], description=desc, params=params, checksum=sha,
+                path=os.fspath(path.parent))
+
+
+# ----------------------------------------------------------------------------------------------
+# Rollouts: evaluation and dataset collection (jitted, vmapped over episodes / streams)
+# ----------------------------------------------------------------------------------------------
+
+
+def _strong(tree):
+  """Drops weak types (brax's step returns weak-typed scalars where reset does not)."""
+  return jax.tree_util.tree_map(lambda x: jax.lax.convert_element_type(x, jnp.result_type(x)), tree)
+
+
+@functools.lru_cache(maxsize=None)
+def _env(env: str, backend: str):
+  return registry.make_env(env, backend)
+
+
+@functools.lru_cache(maxsize=None)
+def _eval_fn(env_name: str, backend: str, network_key: str, episodes: int, deterministic: bool):
+  env = _env(env_name, backend)
+  length = registry.get_env_spec(env_name).episode_length
+  apply = policy_apply_fn(json.loads(network_key), deterministic)
+
+  def one(params, key):
+    k_reset, k_loop = jax.random.split(key)
+    state = _strong(env.reset(k_reset))
+
+    def body(carry, k):
+      state, ret, alive, steps = carry
+      action = apply(params, state.obs, k)
+      nstate = _strong(env.step(state, action))
+      ret = ret + jnp.where(alive, nstate.reward, 0.0)
+      steps = steps + alive.astype(jnp.int32)
+      alive = alive & (nstate.done < 0.5)
+      return (nstate, ret, alive, steps), None
+
+    init = (state, jnp.zeros(()), jnp.ones((), bool), jnp.zeros((), jnp.int32))
+    (_, ret, _, steps), _ = jax.lax.scan(body, init, jax.random.split(k_loop, length))
+    return ret, steps
+
+  return jax.jit(lambda params, key: jax.vmap(one, in_axes=(None, 0))(
+      params, jax.random.split(key, episodes)))
+
+
+def evaluate(expert: Expert, episodes: int = 10, seed: int = 0, deterministic: bool = True,
+             backend: str = "mjx") -> dict[str, Any]:
+  """Runs ``episodes`` full episodes (≤ episode_length steps, stopped at the first termination).
+
+  Returns ``{"return_mean", "return_std", "returns", "lengths", "episodes", "deterministic",
+  "seed", "backend", "device", "seconds"}``. ``deterministic`` uses the policy's mode (mean action).
+  """
+  if episodes < 1:
+    raise ExplorationError(f"episodes must be >= 1, got {episodes}")
+  t0 = time.time()
+  fn = _eval_fn(expert.env, backend, _network_key(expert.description), int(episodes),
+                bool(deterministic))
+  rets, lens = jax.device_get(fn(expert.params, jax.random.PRNGKey(seed)))
+  rets = np.asarray(rets, np.float64)
+  return dict(return_mean=float(rets.mean()), return_std=float(rets.std()),
+              returns=[round(float(r), 3) for r in rets], lengths=[int(x) for x in lens],
+              episodes=int(episodes), deterministic=bool(deterministic), seed=int(seed),
+              backend=backend, device=device_name(), seconds=round(time.time() - t0, 2))
+
+
+@functools.lru_cache(maxsize=None)
+def _collect_fn(env_name: str, backend: str, network_key: str, streams: int, length: int,
+                deterministic: bool):
+  env = _env(env_name, backend)
+  episode_length = registry.get_env_spec(env_name).episode_length
+  apply = policy_apply_fn(json.loads(network_key), deterministic)
+
+  def one(params, key):
+    k_reset, k_loop = jax.random.split(key)
+    state = _strong(env.reset(k_reset))
+
+    def body(carry, k):
+      state, t = carry
+      k_act, k_reset = jax.random.split(k)
+      obs = state.obs
+      action = apply(params, obs, k_act)
+      nstate = _strong(env.step(state, action))
+      terminal = nstate.done > 0.5
+      t = t + 1
+      timeout = (~terminal) & (t >= episode_length)
+      end = terminal | timeout
+      fresh = _strong(env.reset(k_reset))
+      nxt = jax.tree_util.tree_map(lambda a, b: jnp.where(end, a, b), fresh, nstate)
+      out = dict(observations=obs, actions=action, next_observations=nstate.obs,
+                 rewards=nstate.reward, terminals=terminal, timeouts=timeout)
+      return (nxt, jnp.where(end, 0, t)), out
+
+    _, out = jax.lax.scan(body, (state, jnp.zeros((), jnp.int32)), jax.random.split(k_loop, length))
+    return out
+
+  return jax.jit(lambda params, key: jax.vmap(one, in_axes=(None, 0))(
+      params, jax.random.split(key, streams)))
+
+
+def default_samples(env: str) -> int:
+  """Spec default size of ν: 1000 + expert_size (11000; humanoid 51000)."""
+  return INITIAL_EXPLORATION + EXPERT_SIZE.get(env, 10000)
+
+
+def collect(expert: Expert, samples: int, seed: int = 0, backend: str = "mjx",
+            stream_length: int | None = None,
+            deterministic: bool = False) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+  """Rolls the expert out for ``samples`` transitions (sampled actions unless ``deterministic``).
+
+  ``ceil(samples / stream_length)`` streams of ``stream_length`` steps (default
+  ``min(episode_length, samples)``) run in parallel (vmapped); rows are stream after stream, so the
+  first 1000 rows of a default dataset are one contiguous 1000-step stretch from a reset. Returns
+  the D4RL arrays and stats (``dataset_mean_episode_return`` over the complete episodes, i.e. those
+  ended by termination or the time limit, and ``dataset_episodes``).
+  """
+  if not isinstance(samples, (int, np.integer)) or samples < 1:
+    raise ExplorationError(f"samples must be a positive integer, got {samples!r}")
+  spec = registry.get_env_spec(expert.env)
+  length = int(stream_length or min(spec.episode_length, samples))
+  if length < 1:
+    raise ExplorationError(f"stream_length must be >= 1, got {length}")
+  streams = math.ceil(samples / length)
+  t0 = time.time()
+  fn = _collect_fn(expert.env, backend, _network_key(expert.description), streams, length,
+                   bool(deterministic))
+  out = jax.device_get(fn(expert.params, jax.random.PRNGKey(seed)))
+  arrays = {}
+  for k, v in out.items():
+    v = np.asarray(v)
+    arrays[k] = v.reshape((streams * length,) + v.shape[2:])[:samples]
+  ends = arrays["terminals"] | arrays["timeouts"]  # complete episodes end here
+  breaks = np.zeros(samples, bool)
+  breaks[length - 1::length] = True
+  breaks[-1] = True
+  returns, acc, partial = [], 0.0, []
+  for i in range(samples):
+    acc += float(arrays["rewards"][i])
+    if ends[i]:
+      returns.append(acc)
+      acc = 0.0
+    elif breaks[i]:
+      partial.append(acc)
+      acc = 0.0
+  arrays["timeouts"] = arrays["timeouts"] | (breaks & ~arrays["terminals"])
+  arrays = {k: (v.astype(bool) if k in ("terminals", "timeouts") else v.astype(np.float32))
+            for k, v in arrays.items()}
+  stats = dict(
+      dataset_mean_episode_return=float(np.mean(returns)) if returns else float(np.mean(partial)),
+      dataset_episode_return_std=float(np.std(returns)) if returns else None,
+      dataset_episodes=len(returns), dataset_partial_episodes=len(partial),
+      dataset_terminations=int(arrays["terminals"].sum()), streams=streams, stream_length=length,
+      collect_seconds=round(time.time() - t0, 2))
+  return arrays, stats
+
+
+def make_dataset(expert: Expert, samples: int | None = None, seed: int = DEFAULT_DATASET_SEED,
+                 backend: str = "mjx",
+                 stream_length: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+  """Collects an exploration dataset from ``expert``; returns ``(arrays, metadata)`` ready for
+  :func:`lazyrl.datasets.format.save_exploration`."""
+  samples = default_samples(expert.env) if samples is None else samples
+  arrays, stats = collect(expert, samples, seed=seed, backend=backend, stream_length=stream_length)
+  ev = expert.evaluation
+  spec = registry.get_env_spec(expert.env)
+  meta = dict(
+      env=expert.env, observation_layout=spec.observation_layout, backend=backend,
+      source=f"expert:{expert.env}:{expert.checksum[:12]}", policy="stochastic (sampled actions)",
+      expert_sha256=expert.checksum, expert_algo=expert.description.get("algo"),
+      expert_return=ev.get("return_mean"), expert_return_std=ev.get("return_std"),
+      expert_return_episodes=ev.get("episodes"), seed=int(seed), samples=int(samples),
+      initial_exploration=min(INITIAL_EXPLORATION, int(samples)), **stats,
+      created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+      device=device_name(), jax_version=jax.__version__, brax_version=_brax_version())
+  return arrays, meta
+
+
+# ----------------------------------------------------------------------------------------------
+# Training (Brax PPO or SAC)
+# ----------------------------------------------------------------------------------------------
+
+
+def device_name() -> str:
+  d = jax.devices()[0]
+  kind = getattr(d, "device_kind", "") or d.platform
+  return f"{d.platform}:{kind}" + (f" ({platform.processor() or platform.machine()})" if d.platform == "cpu" else "")
+
+
+def _brax_version() -> str:
+  try:
+    import brax  # pylint: disable=import-outside-toplevel
+    return brax.__version__
+  except Exception:  # pragma: no cover
+    return "?"
+
+
+class _StopTraining(Exception):
+  pass
+
+
+@contextlib.contextmanager
+def _brax_jax_compat():
+  """Brax 0.14.2's trainers call ``jax.device_put_replicated``, which jax >= 0.10 removed; supply
+  the drop-in replacement of JAX's pmap migration guide while a trainer runs."""
+  missing = "device_put_replicated" not in vars(jax)
+  try:
+    jax.device_put_replicated  # pylint: disable=pointless-statement
+    missing = False
+  except AttributeError:
+    missing = True
+  if not missing:
+    yield
+    return
+
+  def device_put_replicated(x, devices):
+    devices = list(devices)
+    mesh = jax.sharding.Mesh(np.array(devices), ("d",))
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("d"))
+
+    def put(v):
+      v = jnp.asarray(v)
+      return jax.device_put(jnp.broadcast_to(v[None], (len(devices),) + v.shape), sharding)
+
+    return jax.tree_util.tree_map(put, x)
+
+  setattr(jax, "device_put_replicated", device_put_replicated)
+  try:
+    yield
+  finally:
+    delattr(jax, "device_put_replicated")
+
+
+def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
+                 num_timesteps: int | None = None, backend: str = "mjx",
+                 overrides: Mapping[str, Any] | None = None, eval_episodes: int = 128,
+                 epoch_steps: int | None = None,
+                 checkpoint_fn: Callable[[tuple, dict], None] | None = None,
+                 command: str = "", mjx_solver: str = "brax",
+                 trainer: str = "ppo") -> tuple[tuple[Any, Any], dict[str, Any]]:
+  """Trains an expert for ``env`` with Brax's own trainer: ``brax.training.agents.ppo.train``
+  (``trainer="ppo"``, hyperparameters :data:`PPO_HPARAMS`) or ``brax.training.agents.sac.train``
+  (``trainer="sac"``, :data:`SAC_HPARAMS`); ``overrides`` replace preset arguments.
+
+  Training stops after ``num_timesteps`` env steps or, if ``minutes`` is given, at the first
+  evaluation after which another epoch would overrun the wall-clock budget. After every epoch
+  (``epoch_steps`` env steps: PPO 5 iterations, SAC :data:`SAC_EPOCH_STEPS`) the policy is
+  evaluated by Brax's evaluator (``eval_episodes`` deterministic episodes); the best evaluated
+  policy is kept (``training.steps``/``minutes`` are its own, ``training.history`` lists every
+  evaluation) and ``checkpoint_fn(params, description)`` is called whenever it improves, so an
+  interrupted run still leaves its best policy. (PPO hands the parameters to ``policy_params_fn``;
+  SAC has no such hook, so its policy is read back from the checkpoint Brax writes before each
+  evaluation, in a temporary folder, with ``brax.training.checkpoint.load``.)
+
+  ``mjx_solver`` is the training env's constraint-solver setting (``Config.mjx_solver``:
+  ``"fast"`` trains 4-9x faster on halfcheetah/hopper/walker2d, see ``registry.MJX_SOLVERS``);
+  the description records it. Datasets are always rolled out in the default env, so an expert
+  trained with ``"fast"`` should be re-evaluated there (``benchmarks/expert_returns.py``).
+
+  Returns ``(params, description)``: ``params = (normalizer, policy_params)`` and the JSON
+  description for :func:`save_expert` (network, evaluation, training record).
+  """
+  if trainer not in TRAINERS:
+    raise ExplorationError(f"unknown trainer {trainer!r}; valid choices: {', '.join(TRAINERS)}")
+  presets = HPARAMS[trainer]
+  if env not in presets:
+    raise ExplorationError(f"no {trainer.upper()} preset for env {env!r}; choices: {', '.join(presets)}")
+  if eval_episodes < 10:
+    raise ExplorationError(f"eval_episodes must be >= 10, got {eval_episodes}")
+  hp = dict(presets[env])
+  hp.update(overrides or {})
+  if num_timesteps is not None:
+    hp["num_timesteps"] = int(num_timesteps)
+  if trainer == "ppo":
+    per_iter = hp["batch_size"] * hp["unroll_length"] * hp["num_minibatches"] * hp["action_repeat"]
+    epoch_steps = int(epoch_steps or 5 * per_iter)
+  else:
+    epoch_steps = int(epoch_steps or SAC_EPOCH_STEPS)
+  hp["num_evals"] = max(2, math.ceil(hp["num_timesteps"] / epoch_steps) + 1)
+  environment = registry.make_env(env, backend, mjx_solver)
+  net = dict(NETWORKS[trainer])
+  net["normalize_observations"] = bool(hp["normalize_observations"])
+  base_desc = dict(env=env, algo=trainer, backend=backend, network=net)
+  t0 = time.time()
+  deadline = t0 + 60.0 * minutes if minutes else None
+  st: dict[str, Any] = dict(params=None, step=0, last=t0, epoch=0.0, history=[])
+  ckpt_dir = None
+
+  def record(step, metrics):
+    now = time.time()
+    ev = dict(return_mean=float(metrics["eval/episode_reward"]),
+              return_std=float(metrics.get("eval/episode_reward_std", float("nan"))),
+              episodes=int(eval_episodes), deterministic=True, evaluator="brax.training.acting.Evaluator",
+              backend=backend, mjx_solver=mjx_solver, device=device_name(), step=int(step))
+    train = dict(trainer=f"brax.training.agents.{trainer}.train", seed=int(seed),
+                 steps=int(step), minutes=round((now - t0) / 60.0, 2), device=device_name(),
+                 hyperparameters=hp, command=command, jax_version=jax.__version__,
+                 brax_version=_brax_version(),
+                 date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                 budget_minutes=minutes, mjx_solver=mjx_solver, history=st["history"])
+    return dict(base_desc, evaluation=ev, training=train)
+
+  def policy_params_fn(step, make_policy, params):
+    del make_policy
+    st["params"] = (params[0], params[1])
+    st["step"] = int(step)
+
+  def progress_fn(step, metrics):
+    now = time.time()
+    st["epoch"], st["last"] = now - st["last"], now
+    ret = float(metrics.get("eval/episode_reward", float("nan")))
+    sd = float(metrics.get("eval/episode_reward_std", float("nan")))
+    sps = float(metrics.get("training/sps", 0.0))
+    st["history"].append([int(step), round(ret, 2), round(sd, 2), round((now - t0) / 60, 2)])
+    log(f"[{env}] step {step:>10d}  eval return {ret:9.1f} ± {sd:7.1f}  sps {sps:9.0f}  "
+        f"{(now - t0) / 60:5.2f} min")
+    if ckpt_dir is not None and step > 0:
+      st["params"] = _read_brax_checkpoint(ckpt_dir, int(step))
+    if step == 0 or st["params"] is None:
+      return
+    if "desc" not in st or ret >= st["desc"]["evaluation"]["return_mean"]:  # keep the best
+      st["desc"], st["best"] = record(step, metrics), st["params"]
+      if checkpoint_fn is not None:
+        checkpoint_fn(st["best"], st["desc"])
+    else:
+      st["desc"]["training"].update(steps_total=int(step), minutes_total=round((now - t0) / 60.0, 2))
+    if deadline is not None and now + st["epoch"] > deadline:
+      raise _StopTraining()
+
+  kwargs = {k: v for k, v in hp.items()}
+  with contextlib.ExitStack() as stack:
+    stack.enter_context(_brax_jax_compat())
+    if trainer == "ppo":
+      from brax.training.agents.ppo import train as ppo  # pylint: disable=import-outside-toplevel
+      run = functools.partial(ppo.train, policy_params_fn=policy_params_fn)
+    else:
+      import tempfile  # pylint: disable=import-outside-toplevel
+      from brax.training.agents.sac import train as sac  # pylint: disable=import-outside-toplevel
+      ckpt_dir = stack.enter_context(tempfile.TemporaryDirectory(prefix="lazyrl-sac-"))
+      run = functools.partial(sac.train, checkpoint_logdir=ckpt_dir)
+    try:
+      run(environment=environment, seed=seed, progress_fn=progress_fn,
+          num_eval_envs=int(eval_episodes), deterministic_eval=True, **kwargs)
+    except _StopTraining:
+      pass
+  if "desc" not in st:
+    raise ExplorationError(f"training of {env} produced no evaluated policy")
+  return st["best"], st["desc"]
+
+
+def _read_brax_checkpoint(directory: str, step: int) -> tuple[Any, Any]:
+  """``(normalizer, policy_params)`` of the checkpoint Brax's SAC trainer wrote for ``step``
+  (``brax.training.checkpoint.save``), read with Brax's loader; the folder is removed after."""
+  import shutil  # pylint: disable=import-outside-toplevel
+  from brax.training import checkpoint as brax_checkpoint  # pylint: disable=import-outside-toplevel
+
+  path = os.path.join(directory, f"{step:012d}")
+  normalizer, policy = brax_checkpoint.load(path)[:2]
+  shutil.rmtree(path, ignore_errors=True)
+  to_jnp = lambda t: jax.tree_util.tree_map(jnp.asarray, t)  # noqa: E731
+  return to_jnp(normalizer), to_jnp(policy)

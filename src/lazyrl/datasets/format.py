@@ -1,0 +1,176 @@
+"""Exploration datasets ν (paper §3, spec §1.5 step 4): file format, saving, loading, validation.
+
+A dataset is one ``.npz`` file holding the D4RL keys ``observations, actions, next_observations,
+rewards, terminals, timeouts`` (float32 / bool arrays, one row per transition) and a JSON
+``metadata`` entry with at least ``env``, ``observation_layout``, ``source``, ``count`` and
+``checksum`` (SHA-256 of the arrays, checked on every load). ``terminals`` marks true terminations;
+``timeouts`` marks time-limit truncations and stream breaks (neither is ever bootstrapped through).
+Files are written atomically (temporary file, then rename), so a crash never leaves half a dataset.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import zipfile
+from typing import Any, Mapping
+
+import jax
+import numpy as np
+from flax import struct
+
+from lazyrl.envs import registry
+from lazyrl.errors import ExplorationError
+from lazyrl.util.files import atomic_write_bytes
+
+KEYS = ("observations", "actions", "next_observations", "rewards", "terminals", "timeouts")
+FORMAT_VERSION = 1
+
+
+@struct.dataclass
+class Exploration:
+  """An exploration dataset as JAX arrays (what :func:`lazyrl.init` takes).
+
+  ``env`` and ``metadata_json`` are static (part of the pytree structure), so an ``Exploration`` can
+  be closed over or passed through ``jit``/``vmap``.
+  """
+
+  observations: jax.Array       # (N, obs)
+  actions: jax.Array            # (N, act)
+  next_observations: jax.Array  # (N, obs)
+  rewards: jax.Array            # (N,)
+  terminals: jax.Array          # (N,) bool, true terminations
+  timeouts: jax.Array           # (N,) bool, truncations / stream breaks
+  env: str = struct.field(pytree_node=False, default="")
+  metadata_json: str = struct.field(pytree_node=False, default="{}")
+
+  @property
+  def metadata(self) -> dict[str, Any]:
+    return json.loads(self.metadata_json)
+
+  def __len__(self) -> int:
+    return int(self.observations.shape[0])
+
+
+def checksum(arrays: Mapping[str, np.ndarray]) -> str:
+  """SHA-256 over the dataset arrays (key, dtype, shape and bytes, in :data:`KEYS` order)."""
+  h = hashlib.sha256()
+  for k in KEYS:
+    a = np.ascontiguousarray(arrays[k])
+    h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+    h.update(a.tobytes())
+  return h.hexdigest()
+
+
+def _normalise_arrays(arrays: Mapping[str, Any]) -> dict[str, np.ndarray]:
+  missing = [k for k in KEYS if k not in arrays]
+  if missing:
+    raise ExplorationError(f"exploration arrays lack keys {missing}; required keys: {', '.join(KEYS)}")
+  out = {}
+  for k in KEYS:
+    a = np.asarray(arrays[k])
+    out[k] = a.astype(bool) if k in ("terminals", "timeouts") else a.astype(np.float32)
+  return out
+
+
+def validate_arrays(arrays: Mapping[str, np.ndarray], env: str | None, where: str = "dataset") -> None:
+  """Checks keys, shapes against ``env``'s spec, equal lengths and finite values."""
+  n = arrays["observations"].shape[0] if arrays["observations"].ndim else -1
+  if n < 1:
+    raise ExplorationError(f"{where}: 'observations' has no rows")
+  for k in KEYS:
+    a = arrays[k]
+    want_ndim = 2 if k in ("observations", "actions", "next_observations") else 1
+    if a.ndim != want_ndim or a.shape[0] != n:
+      raise ExplorationError(
+          f"{where}: {k!r} has shape {a.shape}, expected ({n}{', D' if want_ndim == 2 else ''})")
+    if a.dtype != bool and not np.all(np.isfinite(a)):
+      raise ExplorationError(f"{where}: {k!r} holds non-finite values (NaN or inf)")
+  if arrays["next_observations"].shape != arrays["observations"].shape:
+    raise ExplorationError(f"{where}: next_observations and observations differ in shape")
+  if env is not None:
+    spec = registry.get_env_spec(env)
+    if arrays["observations"].shape[1] != spec.observation_size:
+      raise ExplorationError(
+          f"{where}: observations are {arrays['observations'].shape[1]}-D but env {env!r} has "
+          f"{spec.observation_size}-D observations")
+    if arrays["actions"].shape[1] != spec.action_size:
+      raise ExplorationError(
+          f"{where}: actions are {arrays['actions'].shape[1]}-D but env {env!r} has "
+          f"{spec.action_size}-D actions")
+
+
+def save_exploration(path: str | os.PathLike, arrays: Mapping[str, Any],
+                     metadata: Mapping[str, Any]) -> str:
+  """Writes a dataset file atomically; returns its checksum.
+
+  Args:
+    path: destination ``.npz`` path (parent directories are created).
+    arrays: numpy arrays under the D4RL keys of :data:`KEYS`.
+    metadata: JSON-serialisable; must hold ``env``. ``count``, ``checksum``, ``format_version`` and
+      (where the env is registered) ``observation_layout`` are filled in.
+  """
+  if "env" not in metadata:
+    raise ExplorationError("exploration metadata must name the 'env' it was made for")
+  arrays = _normalise_arrays(arrays)
+  env = metadata["env"]
+  validate_arrays(arrays, env if env in registry.env_names() else None, where=str(path))
+  meta = dict(metadata)
+  meta["count"] = int(arrays["observations"].shape[0])
+  meta["checksum"] = checksum(arrays)
+  meta["format_version"] = FORMAT_VERSION
+  if env in registry.env_names():
+    meta.setdefault("observation_layout", registry.get_env_spec(env).observation_layout)
+  buf = io.BytesIO()
+  np.savez(buf, metadata=np.asarray(json.dumps(meta, sort_keys=True)), **arrays)
+  atomic_write_bytes(os.fspath(path), buf.getvalue())
+  return meta["checksum"]
+
+
+def read_exploration_file(path: str | os.PathLike,
+                          env: str | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+  """Reads and validates a dataset file; returns ``(arrays, metadata)`` as numpy.
+
+  Raises :class:`ExplorationError` (one line) when the file is missing, truncated, not a dataset,
+  fails its checksum, or was made for another env or observation layout than ``env``.
+  """
+  path = os.fspath(path)
+  if not os.path.exists(path):
+    raise ExplorationError(f"exploration file {path!r} does not exist")
+  try:
+    with np.load(path, allow_pickle=False) as z:
+      names = set(z.files)
+      if "metadata" not in names:
+        raise ExplorationError(f"{path}: not a lazyrl exploration dataset (no 'metadata' entry)")
+      meta = json.loads(str(z["metadata"]))
+      arrays = {k: z[k] for k in KEYS if k in names}
+  except ExplorationError:
+    raise
+  except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError, KeyError) as e:
+    raise ExplorationError(f"{path}: unreadable or truncated exploration file ({type(e).__name__})") from None
+  missing = [k for k in KEYS if k not in arrays]
+  if missing:
+    raise ExplorationError(f"{path}: missing arrays {missing}")
+  if "env" not in meta:
+    raise ExplorationError(f"{path}: metadata does not name its env")
+  if env is not None and meta["env"] != env:
+    raise ExplorationError(f"{path}: dataset was made for env {meta['env']!r}, not {env!r}")
+  validate_arrays(arrays, meta["env"] if meta["env"] in registry.env_names() else None, where=path)
+  if meta["env"] in registry.env_names():
+    layout = registry.get_env_spec(meta["env"]).observation_layout
+    if meta.get("observation_layout", layout) != layout:
+      raise ExplorationError(
+          f"{path}: observation layout {meta.get('observation_layout')!r} does not match env "
+          f"{meta['env']!r} ({layout!r})")
+  if "checksum" in meta and checksum(arrays) != meta["checksum"]:
+    raise ExplorationError(f"{path}: checksum mismatch (the file is corrupted or was edited)")
+  return arrays, meta
+
+
+def from_arrays(arrays: Mapping[str, Any], metadata: Mapping[str, Any]) -> Exploration:
+  """Builds an :class:`Exploration` from numpy arrays and metadata (no file involved)."""
+  arrays = _normalise_arrays(arrays)
+  return Exploration(**{k: jax.numpy.asarray(v) for k, v in arrays.items()},
+                     env=str(metadata.get("env", "")),
+                     metadata_json=json.dumps(dict(metadata), sort_keys=True))

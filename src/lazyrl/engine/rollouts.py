@@ -1,0 +1,52 @@
+"""Branched model rollouts (MBPO; spec §1.5 step 4c) and the rollout-length schedule (spec §1.2)."""
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from lazyrl.engine import replay
+from lazyrl.engine import ensemble
+from lazyrl.engine.model_fit import ModelState
+
+
+def rollout_length(config, epoch: jax.Array) -> jax.Array:
+  """``int(truncated_linear(min_epoch, max_epoch, min_len, max_len, epoch + 1))`` as int32.
+
+  Same integer arithmetic as :meth:`lazyrl.config.Config.rollout_length`, traced.
+  """
+  lo_e, hi_e, lo_l, hi_l = config.rollout_schedule
+  x = jnp.asarray(epoch, jnp.int32) + 1
+  grown = lo_l + (jnp.minimum(x - lo_e, hi_e - lo_e) * (hi_l - lo_l)) // (hi_e - lo_e)
+  return jnp.where(x <= lo_e, lo_l, grown).astype(jnp.int32)
+
+
+def branched_rollout(config, model: ModelState, policy_sample: Callable, termination: Callable,
+                     start_obs: jax.Array, length: jax.Array, buffer: replay.Ring, key: jax.Array,
+                     with_finite: bool = False):
+  """Rolls ``start_obs`` forward ``length`` steps in the model and stores every transition.
+
+  ``policy_sample(obs, key) -> (action, log π)`` acts stochastically. The step on which a rollout
+  first terminates is still stored (with ``done``); later steps of that rollout are not. Returns
+  the buffer, or with ``with_finite`` ``(buffer, ok)``: ``ok`` is false iff a stored prediction
+  (next observation or reward) is NaN or inf (``check_finite``).
+  """
+
+  def step(i, carry):
+    obs, terminated, buf, key, ok = carry
+    key, k_act, k_model = jax.random.split(key, 3)
+    action, _ = policy_sample(obs, k_act)
+    next_obs, reward = ensemble.sample_next(model.params, model.normalizer, model.elites, obs, action,
+                                            k_model, config.model_min_logvar, config.model_max_logvar)
+    done = jax.vmap(termination)(next_obs)
+    buf = replay.add_batch(buf, dict(obs=obs, action=action, reward=reward, next_obs=next_obs,
+                                     done=done), mask=~terminated)
+    if with_finite:
+      stored = jnp.isfinite(reward) & jnp.all(jnp.isfinite(next_obs), axis=-1)
+      ok = ok & jnp.all(stored | terminated)
+    return next_obs, terminated | done, buf, key, ok
+
+  init = (start_obs, jnp.zeros(start_obs.shape[:1], bool), buffer, key, jnp.bool_(True))
+  _, _, buf, _, ok = jax.lax.fori_loop(0, length, step, init)
+  return (buf, ok) if with_finite else buf
