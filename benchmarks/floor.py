@@ -273,7 +273,7 @@ def main(argv=None) -> int:
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import env_names
   from lazyrl.errors import LazyRLError
-  import iteration_time  # pylint: disable=import-outside-toplevel
+  import common  # pylint: disable=import-outside-toplevel
 
   p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, choices=env_names())
@@ -293,18 +293,18 @@ def main(argv=None) -> int:
     return 2
   try:
     config = cfg.make_config(args.env, args.algo, **dict(cfg.parse_override(s) for s in args.set))
-    exploration, source = iteration_time.exploration_for(config, args.exploration)
+    exploration, source = common.exploration_for(config, args.exploration)
   except LazyRLError as e:
     print(f"floor.py: error: {e}", file=sys.stderr)
     return 2
   os.makedirs(args.out, exist_ok=True)
-  dev = iteration_time.device_name()
+  dev = common.device_name()
   for seeds in args.seeds:
     states = runner.init_seeds(config, runner.seed_keys(range(seeds)), exploration)
     units = measure_units(config, states, args.reps, units=tuple(args.units) if args.units else None)
     r = {"device": dev, "env": args.env, "algo": args.algo, "seeds": seeds, "units": units,
          "overrides": args.set, "exploration": source, "jax_version": jax.__version__,
-         "commit": iteration_time.commit()}
+         "commit": common.commit()}
     name = f"floor_{args.env}_{args.algo}_{seeds}seeds_{device_slug(dev)}{('_' + args.tag) if args.tag else ''}.json"
     with open(os.path.join(args.out, name), "w") as f:
       json.dump(r, f, indent=2)

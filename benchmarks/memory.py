@@ -19,7 +19,7 @@ import jax
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import iteration_time  # noqa: E402
+import common  # noqa: E402
 
 
 def _bytes(tree) -> int:
@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     return 2
   try:
     config = cfg.make_config(args.env, args.algo, **dict(cfg.parse_override(s) for s in args.set))
-    exploration, _ = iteration_time.exploration_for(config, "random")
+    exploration, _ = common.exploration_for(config, "random")
   except LazyRLError as e:
     print(f"memory.py: error: {e}", file=sys.stderr)
     return 2
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
   print(f"{args.env} {args.algo} {args.seeds} seeds: state {_bytes(states) / gb:.2f} GB (SAC buffer "
         f"{_bytes(states.sac_buffer.data) / gb:.2f} GB, {rows} rows); arguments "
         f"{m.argument_size_in_bytes / gb:.2f} GB, temporaries {m.temp_size_in_bytes / gb:.2f} GB; "
-        f"whole-buffer copy ops {copies}; commit {iteration_time.commit()}")
+        f"whole-buffer copy ops {copies}; commit {common.commit()}")
   return 0
 
 

@@ -93,7 +93,7 @@ def main(argv=None) -> int:
   from lazyrl import config as cfg
   from lazyrl.envs.registry import env_names
   from lazyrl.errors import LazyRLError
-  import iteration_time  # pylint: disable=import-outside-toplevel
+  import common  # pylint: disable=import-outside-toplevel
 
   p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, choices=env_names())
@@ -124,16 +124,16 @@ def main(argv=None) -> int:
   mm = time_fit(config, model, data, ring,
                 lambda r, d, k: value_moment_loss(config, networks, termination, r, d, k), args.reps)
   print(f"[mm_fit] lamps-mm: {mm['fit_s']:.3f} s/fit (compile {mm['compile_s']:.1f} s)", file=sys.stderr)
-  dev = iteration_time.device_name()
+  dev = common.device_name()
   from floor import device_slug  # pylint: disable=import-outside-toplevel
   r = {"device": dev, "env": args.env, "algo": "lamps-mm", "seeds": 1, "rows": args.rows,
        "model_epochs": args.model_epochs, "overrides": args.set, "lamps": lamps, "lamps_mm": mm,
        "mm_over_lamps": mm["fit_s"] / lamps["fit_s"],
        "per_fit_value_targets": per_fit_targets(),
-       "jax_version": jax.__version__, "commit": iteration_time.commit(),
+       "jax_version": jax.__version__, "commit": common.commit(),
        "date": time.strftime("%Y-%m-%d")}
   name = f"mm_fit_{args.env}_{device_slug(dev)}{('_' + args.tag) if args.tag else ''}.json"
-  iteration_time.write_result(args.out, name, r)
+  common.write_result(args.out, name, r)
   print(json.dumps({k: r[k] for k in ("env", "rows", "mm_over_lamps")} | {
       "lamps_fit_s": lamps["fit_s"], "lamps_mm_fit_s": mm["fit_s"]}))
   return 0
