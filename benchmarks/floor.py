@@ -5,7 +5,7 @@
     python benchmarks/floor.py --env halfcheetah --seeds 1 --set sac_hidden_size=256
     python benchmarks/floor.py --env ant --seeds 1 5 --units sac_update sac_sample sac_critic sac_adam sac_polyak
 
-An epoch (spec §1.5) is made of five kinds of work. Each is timed here inside a ``lax.scan`` with
+An epoch (docs/algorithm.md §1.5) is made of five kinds of work. Each is timed here inside a ``lax.scan`` with
 nothing else in it, vmapped over the seeds exactly as the epoch is:
 
 ==================  ==========================================================  =====================
@@ -16,13 +16,13 @@ unit                one iteration                                               
 ``model_step``      one ensemble minibatch: gather, NLL gradient, Adam          ``model_minibatches``
 ``model_epoch``     per model epoch: the shuffle of the data and the holdout    ``model_epochs``
                     score (over the filled validation slots, at the states'
-                    replay size)
+                    model-data size)
 ``rollout_step``    one branched-rollout step of ``rollout_batch_size`` starts  ``model_fits`` × length
                     (policy sample, elite sample, termination, masked insert)
 ``env_step``        one real env step with the mean action (batch = seeds)      ``epoch_length``
 ``eval_step``       one evaluation step (batch = seeds × eval episodes)         ``episode_length``
 ``mm_real_values``  LAMPS-MM only: V_k(s') of the data for the K value          ``model_fits``
-                    functions (once per fit, at the states' replay size)
+                    functions (once per fit, at the states' model-data size)
 ==================  ==========================================================  =====================
 
 For LAMPS-MM (``--algo lamps-mm``) ``model_step`` includes the value-moment loss with all K
@@ -31,7 +31,7 @@ slots of the ring filled (as from epoch K on), and ``mm_real_values`` is part of
 The floor of an epoch is Σ count × unit time, with the counts that epoch really had (from its
 metrics; :func:`floor_seconds`). ``iteration_time.py`` reports measured epoch time / floor. What
 the floor leaves out: per-fit work that is not per minibatch or per model epoch (the normalizer
-over the buffer, the bootstrap draw, elite selection), the SAC-buffer resize, and the host.
+over the buffer, the bootstrap draw, elite selection), the rollout buffer's resize, and the host.
 """
 from __future__ import annotations
 
@@ -85,7 +85,8 @@ def unit_functions(config):
   from lazyrl.engine import replay
   from lazyrl.engine import ensemble, model_fit
 
-  spec, env, networks, update, _ = mbrl.components(config)
+  comps = mbrl.components(config)
+  spec, env, networks, update = comps.spec, comps.env, comps.networks, comps.update
   lo, hi = config.model_min_logvar, config.model_max_logvar
   model_minibatch = model_fit.make_minibatch_step(config)
 
@@ -98,9 +99,9 @@ def unit_functions(config):
     if not config.uses_mm_loss:
       return model_minibatch
     k = config.mm_num_values
-    real = jnp.broadcast_to(state.replay.data["reward"], (k, state.replay.storage))  # not a constant
+    real = jnp.broadcast_to(state.model_data.data["reward"], (k, state.model_data.storage))  # not a constant
     extra = mm.make_value_moment_loss(config, networks, spec.termination, full_ring(state),
-                                      state.replay, key, real=real)
+                                      state.model_data, key, real=real)
     return model_fit.make_minibatch_step(config, extra)
 
   def sac_update(state, sac_state, key):
@@ -134,10 +135,10 @@ def unit_functions(config):
     return s.replace(target_critic_params=sac.polyak(s.target_critic_params, s.critic_params, config.sac_tau))
 
   def model_step(state, model, key):
-    data = state.replay
+    data = state.model_data
     rows = jax.random.randint(key, (config.ensemble_size, config.model_batch_size), 0, data.storage)
     d = {k: v[rows] for k, v in data.data.items()}  # (E, B, ...): each member its own rows
-    x = jnp.concatenate([d["obs"], d["action"]], axis=-1)
+    x = ensemble.inputs(d["obs"], d["action"])
     y = ensemble.targets(d["obs"], d["next_obs"], d["reward"])
     valid = jnp.ones((config.model_batch_size,), bool)
     params, opt_state, _, _ = minibatch_step(state, key)(model.params, model.opt_state,
@@ -145,27 +146,27 @@ def unit_functions(config):
     return model.replace(params=params, opt_state=opt_state)
 
   def model_epoch(state, model, key):
-    data = state.replay  # not filled (measure_units): the holdout has the state's real size
+    data = state.model_data  # not filled (measure_units): the holdout has the state's real size
     order = model_fit.random_order(key, data.size, data.storage)
     _, _, count = model_fit.holdout_split(config, data.size)  # as model_fit.fit counts it
     idx = order[:model_fit.validation_width(config, data.storage)]
-    x = model.normalizer(jnp.concatenate([data.data["obs"][idx], data.data["action"][idx]], axis=-1))
+    x = model.normalizer(ensemble.inputs(data.data["obs"][idx], data.data["action"][idx]))
     y = ensemble.targets(data.data["obs"][idx], data.data["next_obs"][idx], data.data["reward"][idx])
     val = model_fit.holdout_score(model.params, x, y, count, config.model_score_chunk, lo, hi)
     # Feed the score back so the work is not dead code (a no-op on the parameters' values).
     params = jax.tree.map(lambda p: p + 0.0 * jnp.sum(val), model.params)
     return model.replace(params=params)
 
-  def rollout_step(state, sac_buffer, key):
+  def rollout_step(state, rollout_data, key):
     k_act, k_model = jax.random.split(key)
     model = state.model
-    obs = state.replay.data["obs"][:config.rollout_batch_size]  # start states: drawn once per rollout
+    obs = state.model_data.data["obs"][:config.rollout_batch_size]  # start states: drawn once per rollout
     action, _ = networks.sample(state.sac.actor_params, obs, k_act)
     next_obs, reward = ensemble.sample_next(model.params, model.normalizer, model.elites, obs, action,
                                             k_model, lo, hi)
     done = jax.vmap(spec.termination)(next_obs)
-    return replay.add_batch(sac_buffer, dict(obs=obs, action=action, reward=reward,
-                                                  next_obs=next_obs, done=done), mask=~done)
+    return replay.add_batch(rollout_data, dict(obs=obs, action=action, reward=reward,
+                                               next_obs=next_obs, done=done), mask=~done)
 
   def env_step(state, carry, key):
     env_state, t, reset = carry
@@ -183,13 +184,13 @@ def unit_functions(config):
     return jax.tree.map(lambda x: x[0], jax.vmap(one)(envs))
 
   def mm_real_values(state, acc, key):
-    data = state.replay  # not filled (measure_units): rows [0, size) as a fit computes them
+    data = state.model_data  # not filled (measure_units): rows [0, size) as a fit computes them
     return acc + jnp.sum(mm.real_values(networks, full_ring(state), data, key)[:, 0])
 
   model = lambda st: st.model
   return {"sac_update": (sac_update, lambda st: st.sac, 200), "model_step": (model_step, model, 200),
           "model_epoch": (model_epoch, model, 20),
-          "rollout_step": (rollout_step, lambda st: st.sac_buffer, 25),
+          "rollout_step": (rollout_step, lambda st: st.rollouts, 25),
           "env_step": (env_step, lambda st: (st.env_state, st.episode_step, st.needs_reset), 200),
           "eval_step": (eval_step, lambda st: st.env_state, 200),
           "sac_sample": (sac_sample, lambda st: jnp.float32(0), 200),
@@ -207,17 +208,18 @@ def measure_units(config, states, reps: int = 5, units=None, log=sys.stderr) -> 
   from lazyrl.util.jax_utils import matmul_precision  # pylint: disable=import-outside-toplevel
   units = default_units(config) if units is None else units
   seeds = int(states.env_steps.shape[0])
-  unfilled_replay = states.replay
-  states = states.replace(sac_buffer=jax.vmap(_filled)(states.sac_buffer),
-                          replay=jax.vmap(_filled)(states.replay),
-                          policy=jax.vmap(_filled)(states.policy))
+  unfilled_model_data = states.model_data
+  states = states.replace(rollouts=jax.vmap(_filled)(states.rollouts),
+                          model_data=jax.vmap(_filled)(states.model_data),
+                          real_data=jax.vmap(_filled)(states.real_data))
   fns = unit_functions(config)
   out = {}
   for name in units:
     fn, pick, iters = fns[name]
     # model_epoch's work follows the data the fit really holds (its holdout score runs over the
-    # filled validation slots): timed at the given states' replay size, not the ring's capacity.
-    unit_states = states.replace(replay=unfilled_replay) if name in ("model_epoch", "mm_real_values") else states
+    # filled validation slots): timed at the given states' model-data size, not the ring's capacity.
+    unit_states = (states.replace(model_data=unfilled_model_data) if name in ("model_epoch", "mm_real_values")
+                   else states)
 
     def run(states, carry, key, fn=fn, iters=iters):
       def body(c, k):

@@ -1,23 +1,25 @@
 #!/usr/bin/env bash
-# Issue #6's GPU measurements in one go (longer than one device call: run it under
-# scripts/detached.sh and collect call after call):
+# usage (repo root):  bash tools/detached.sh start perf bash benchmarks/gpu_perf_campaign.sh
+#                     WAIT_S=560 bash tools/detached.sh collect perf     # (repeat until "finished")
+#         or, in the foreground:  bash benchmarks/gpu_perf_campaign.sh
+#
+# The GPU measurements of LAMPS epochs in one go (benchmarks/gpu_bench_call.sh per part):
 #   1. ant LAMPS epochs at 1, 2, 5, 10 seeds (floor at 1 and 5 seeds)       -> the seeds table
-#   2. humanoid at 1 and 5 seeds (floor at both; 5 seeds with full buffers) -> the humanoid targets
+#   2. humanoid at 1 and 5 seeds (floor at both; 5 seeds with full buffers) -> the humanoid rows
 #   3. ant at 20 seeds (recorded as out_of_memory where it does not fit)
 #   4. ant at 1 and 5 seeds with matmul_precision=float32 (no floor)        -> what TF32 saves
 #   5. floor.py's ablations of the SAC update, ant at 1 and 5 seeds           -> why 5 seeds cost 2.3x
 #   6. the holdout score over filled slots (model_score_chunk 4096) vs all slots (0), ant 5 seeds,
 #      one epoch each, no floor                                                -> before/after
 #   7. floor units sac_update and model_step at bfloat16 matmuls, ant 1 and 5 seeds -> what bf16 could save
-# usage (device machine, repo root):
-#   bash scripts/detached.sh start perf bash benchmarks/gpu_perf_campaign.sh
-#   WAIT_S=560 bash scripts/detached.sh collect perf     # (repeat until "finished")
+# It takes longer than a short remote command lasts: run it under tools/detached.sh.
 # Results: $OUT/bench/iteration_*.json, floor_*_sac_parts.json and $OUT/bench/log.txt
-# (benchmarks/gpu_bench_call.sh). STEPS selects parts (default "1 2 3 4 5 6 7"; after the `bf0fd59`
-# campaign, what is left is STEPS="5 6 7 2 4" with BENCH_HUMANOID=humanoid:5).
+# (benchmarks/gpu_bench_call.sh; its OUT applies). Environment: STEPS selects parts (default
+# "1 2 3 4 5 6 7"), BENCH_HUMANOID the humanoid entry of part 2 (default humanoid:1,5), PER_ENV_S
+# (1500) each env's limit, XLA_PYTHON_CLIENT_MEM_FRACTION (0.95).
 set -u
 cd "$(dirname "$0")/.."
-. scripts/device_site.sh
+. tools/device_site.sh
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95} EPOCHS=1 WARMUP=0 PER_ENV_S=${PER_ENV_S:-1500}
 for step in ${STEPS:-1 2 3 4 5 6 7}; do
   case $step in

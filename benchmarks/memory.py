@@ -11,7 +11,6 @@ copies; see benchmarks/README.md, "Memory"). Compile time only: runs on any back
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
@@ -33,15 +32,13 @@ def main(argv=None) -> int:
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import env_names
   from lazyrl.errors import LazyRLError
-  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  from lazyrl.run.cli import ArgumentParser, int_at_least
+  p = ArgumentParser(prog="memory.py", description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, choices=env_names())
   p.add_argument("--algo", default="lamps", choices=ALGOS)
-  p.add_argument("--seeds", type=int, default=5)
+  p.add_argument("--seeds", type=int_at_least("--seeds", 1), default=5)
   p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
   args = p.parse_args(argv)
-  if args.seeds < 1:
-    print("memory.py: error: --seeds must be >= 1", file=sys.stderr)
-    return 2
   try:
     config = cfg.make_config(args.env, args.algo, **dict(cfg.parse_override(s) for s in args.set))
     exploration, _ = common.exploration_for(config, "random")
@@ -52,12 +49,12 @@ def main(argv=None) -> int:
                           runner.seed_keys(range(args.seeds)))
   compiled = runner.epoch_seeds.lower(config, states).compile()
   m = compiled.memory_analysis()
-  rows = states.sac_buffer.data["obs"].shape[1]
+  rows = states.rollouts.data["obs"].shape[1]
   copies = sum(1 for line in compiled.as_text().split("\n")
                if f",{rows}" in line and " copy(" in line)
   gb = 1e9
   print(f"{args.env} {args.algo} {args.seeds} seeds: state {_bytes(states) / gb:.2f} GB (SAC buffer "
-        f"{_bytes(states.sac_buffer.data) / gb:.2f} GB, {rows} rows); arguments "
+        f"{_bytes(states.rollouts.data) / gb:.2f} GB, {rows} rows); arguments "
         f"{m.argument_size_in_bytes / gb:.2f} GB, temporaries {m.temp_size_in_bytes / gb:.2f} GB; "
         f"whole-buffer copy ops {copies}; commit {common.commit()}")
   return 0

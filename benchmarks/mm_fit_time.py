@@ -15,7 +15,6 @@ Writes ``benchmarks/results/mm_fit_<env>_<device>[_tag].json``.
 """
 from __future__ import annotations
 
-import argparse
 import inspect
 import json
 import os
@@ -36,7 +35,8 @@ def build(config, rows: int, seed: int = 0):
   from lazyrl.engine import replay
   from lazyrl.engine import model_fit
 
-  spec, _, networks, _, _ = mbrl.components(config)
+  comps = mbrl.components(config)
+  spec, networks = comps.spec, comps.networks
   o, a = spec.observation_size, spec.action_size
   rng = np.random.default_rng(seed)
   data = replay.add_batch(replay.init(rows, replay.transition_spec(o, a)), dict(
@@ -95,18 +95,17 @@ def main(argv=None) -> int:
   from lazyrl.errors import LazyRLError
   import common  # pylint: disable=import-outside-toplevel
 
-  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  from lazyrl.run.cli import ArgumentParser, int_at_least
+  p = ArgumentParser(prog="mm_fit_time.py", description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, choices=env_names())
-  p.add_argument("--rows", type=int, default=4096, help="transitions in the data ring")
-  p.add_argument("--model-epochs", type=int, default=2, help="model epochs per fit (exactly)")
-  p.add_argument("--reps", type=int, default=3, help="timed fits (median reported)")
+  p.add_argument("--rows", type=int_at_least("--rows", 2), default=4096, help="transitions in the data ring")
+  p.add_argument("--model-epochs", type=int_at_least("--model-epochs", 1), default=2,
+                 help="model epochs per fit (exactly)")
+  p.add_argument("--reps", type=int_at_least("--reps", 1), default=3, help="timed fits (median reported)")
   p.add_argument("--tag", default="", help="suffix for the result file name")
   p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
   p.add_argument("--out", default=os.path.join(HERE, "results"))
   args = p.parse_args(argv)
-  if args.rows < 2 or args.model_epochs < 1 or args.reps < 1:
-    print("mm_fit_time.py: error: --rows must be >= 2, --model-epochs and --reps >= 1", file=sys.stderr)
-    return 2
   try:
     fields = dict(cfg.parse_override(s) for s in args.set)  # --model-epochs fixes the epochs
     fields |= dict(num_epochs_train_model=args.model_epochs, patience=args.model_epochs + 1)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Seeds against time (issue #6): a table and a plot from the JSONs of ``iteration_time.py``.
+"""Seeds against time: a table and a plot from the JSONs of ``iteration_time.py``.
 
     python benchmarks/seeds_scaling.py --env ant --device h100
     python benchmarks/seeds_scaling.py --env ant --device h100 --tag seeds --out benchmarks/results
@@ -7,14 +7,13 @@
 Reads ``results/iteration_<env>_<algo>_<N>seeds_<device>[_<tag>].json`` for every N found, and
 writes ``seeds_<env>_<algo>_<device>[_<tag>].md`` (the table: epoch time, its ratio to one seed,
 floor, epoch/floor, compile time, peak memory, whether it ran out of memory) and the same name
-``.png`` (epoch time and peak memory against seeds, with the issue's 1.5x-of-one-seed line). Only
+``.png`` (epoch time and peak memory against seeds, with a 1.5x-of-one-seed reference line). Only
 JSONs of one commit are put side by side (the newest commit among them, unless ``--commit``), so a
 ratio always compares numbers of the same code; a seed count measured only at another commit is
 left out and named.
 """
 from __future__ import annotations
 
-import argparse
 import glob
 import json
 import os
@@ -22,7 +21,7 @@ import re
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-TARGET_RATIO = 1.5  # issue #6: 5 seeds cost <= 1.5x the wall time of 1 seed
+REFERENCE_RATIO = 1.5  # reference line: 5 seeds at 1.5x the wall time of 1 seed
 
 
 def load(results: str, env: str, algo: str, device: str, tag: str) -> list[dict]:
@@ -68,10 +67,8 @@ def table(rows: list[dict]) -> str:
       continue
     e = r.get("epoch_s")
     ratio = None if (e is None or one is None) else e / one
-    mark = "" if ratio is None or r["seeds"] != 5 else (" (target ≤ 1.5: met)" if ratio <= TARGET_RATIO
-                                                           else f" (target ≤ 1.5: missed by {ratio / TARGET_RATIO:.2f}×)")
     mem = r.get("peak_memory_bytes")
-    lines.append(f"| {r['seeds']} | {_fmt(e, '.2f')} | {_fmt(ratio, '.2f')}{mark} | {_fmt(None if e is None else e / r['seeds'], '.2f')} "
+    lines.append(f"| {r['seeds']} | {_fmt(e, '.2f')} | {_fmt(ratio, '.2f')} | {_fmt(None if e is None else e / r['seeds'], '.2f')} "
                  f"| {'out of memory' if r.get('floor_out_of_memory') else _fmt(r.get('floor_s'), '.2f')} | {_fmt(r.get('epoch_over_floor'), '.2f')} | {_fmt(r.get('compile_s'), '.1f')} "
                  f"| {_fmt(None if mem is None else mem / 1e9, '.1f')} GB |".replace("— GB", "—"))
   return "\n".join(lines)
@@ -92,7 +89,7 @@ def plot(path: str, rows: list[dict], title: str) -> None:
   one = next((r["epoch_s"] for r in ok if r["seeds"] == 1), None)
   if one:
     a.plot(s, [one * x for x in s], ":", color="grey", label="seeds × 1-seed epoch (separate runs)")
-    a.axhline(TARGET_RATIO * one, color="red", lw=0.8, label="1.5 × 1-seed epoch (target at 5)")
+    a.axhline(REFERENCE_RATIO * one, color="red", lw=0.8, label="1.5 × 1-seed epoch")
   for r in rows:
     if r.get("out_of_memory"):
       a.axvline(r["seeds"], color="black", lw=0.8, ls="--")
@@ -108,7 +105,8 @@ def plot(path: str, rows: list[dict], title: str) -> None:
 
 
 def main(argv=None) -> int:
-  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  from lazyrl.run.cli import ArgumentParser
+  p = ArgumentParser(prog="seeds_scaling.py", description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True)
   p.add_argument("--algo", default="lamps")
   p.add_argument("--device", required=True, help="device tag of the file names: cpu, h100, h200, ...")

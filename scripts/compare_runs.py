@@ -12,7 +12,6 @@ same number of epochs) and at the run's own last epoch, and its best epoch; and 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -21,6 +20,7 @@ import numpy as np
 
 from lazyrl.run import metrics_log as lzlog
 from lazyrl.run import plotting
+from lazyrl.run.cli import ArgumentParser
 from lazyrl.util.files import atomic_write_bytes
 
 PDAM = plotting.PDAM_PANEL
@@ -85,7 +85,7 @@ def summary(runs: dict[str, list[dict]], metrics: list[str], best: bool = True) 
 
 
 def main(argv=None) -> int:
-  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+  p = ArgumentParser(prog="compare_runs.py", description=__doc__.split("\n\n")[0])
   p.add_argument("runs", nargs="+", help="run folders (config.json + metrics.csv)")
   p.add_argument("--metric", action="append", help="metric to compare (default eval_return; repeatable)")
   p.add_argument("--out", required=True, help="folder for compare.md and compare.png")

@@ -11,7 +11,6 @@ Runs in float64 (this process enables jax_enable_x64).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -23,15 +22,9 @@ DOMAINS = ("helicopter", "widetree", "lds")
 HELICOPTER_ONLY = ("correct_rotation", "standard_controller", "linearization")
 
 
-class _Parser(argparse.ArgumentParser):
-  def error(self, message):  # one line, exit code 2, no usage dump or traceback
-    sys.stderr.write(f"{self.prog}: error: {message}\n")
-    sys.exit(2)
-
-
 def parse_args(argv=None):
-  from lazyrl.run.cli import int_at_least  # pylint: disable=import-outside-toplevel
-  p = _Parser(prog="exact_domains.py", description=__doc__.split("\n\n")[0])
+  from lazyrl.run.cli import ArgumentParser, int_at_least  # pylint: disable=import-outside-toplevel
+  p = ArgumentParser(prog="exact_domains.py", description=__doc__.split("\n\n")[0])
   p.add_argument("domain", choices=DOMAINS, help="which exact domain")
   p.add_argument("--seeds", type=int_at_least("--seeds", 1), default=10, help="number of seeds (default 10)")
   p.add_argument("--first-seed", type=int_at_least("--first-seed", 0), default=0, help="seeds are first..first+n-1")

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Make an exploration dataset ν (paper §3, spec §1.5 step 4), training its expert if needed.
+"""Make an exploration dataset ν (paper §3, docs/algorithm.md §1.5 step 4), training its expert if needed.
 
   python scripts/make_exploration.py --env ant --out ant.npz                 # train, then collect
   python scripts/make_exploration.py --env ant --expert shipped --out ant.npz # the packaged expert
@@ -16,7 +16,6 @@ nothing is overwritten.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shlex
@@ -34,15 +33,9 @@ class UsageError(Exception):
   pass
 
 
-class _Parser(argparse.ArgumentParser):
-  def error(self, message):  # one line, exit 2, no usage dump
-    print(f"make_exploration.py: error: {message}", file=sys.stderr)
-    sys.exit(2)
-
-
 def parse_args(argv):
-  from lazyrl.run.cli import int_at_least, positive_float  # pylint: disable=import-outside-toplevel
-  p = _Parser(description=__doc__.split("\n\n")[0])
+  from lazyrl.run.cli import ArgumentParser, int_at_least, positive_float  # pylint: disable=import-outside-toplevel
+  p = ArgumentParser(prog="make_exploration.py", description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, help="env name (halfcheetah, hopper, walker2d, ant, humanoid, pointmaze)")
   p.add_argument("--expert", help="expert folder (or its expert.json) to use instead of training; "
                  "'shipped' for the packaged expert")
@@ -60,7 +53,7 @@ def parse_args(argv):
   p.add_argument("--num-envs", type=int_at_least("--num-envs", 1), default=None, help="parallel training envs (preset by env)")
   p.add_argument("--trainer", default=None,
                  help="Brax trainer: ppo (brax.training.agents.ppo) or sac (brax.training.agents.sac); "
-                      "default: the env's (experts.DEFAULT_TRAINER: sac for hopper and walker2d, else ppo)")
+                      "default: the env's (expert_training.DEFAULT_TRAINER: sac for hopper and walker2d, else ppo)")
   p.add_argument("--ppo-overrides", metavar="JSON", default=None,
                  help='JSON object of brax ppo.train arguments to override, e.g. \'{"num_envs": 1024}\'')
   p.add_argument("--sac-overrides", metavar="JSON", default=None,
@@ -94,7 +87,7 @@ def _trainer_overrides(args, trainer: str) -> dict | None:
   signature) plus --num-envs."""
   import inspect  # pylint: disable=import-outside-toplevel
   import importlib  # pylint: disable=import-outside-toplevel
-  from lazyrl.datasets.experts import TRAINERS  # pylint: disable=import-outside-toplevel
+  from lazyrl.datasets.expert_training import TRAINERS  # pylint: disable=import-outside-toplevel
   for other in TRAINERS:
     if other != trainer and getattr(args, f"{other}_overrides"):
       raise UsageError(f"--{other}-overrides applies to --trainer {other}, not {trainer}")
@@ -154,7 +147,7 @@ def main(argv=None) -> int:
     if args.env == "pointmaze":
       return _pointmaze(args, exploration)
 
-    from lazyrl.datasets import experts  # pylint: disable=import-outside-toplevel
+    from lazyrl.datasets import expert_training, experts  # pylint: disable=import-outside-toplevel
 
     if args.env not in experts.EXPERT_ENVS:
       raise UsageError(f"env {args.env!r} has no expert recipe; choices: {', '.join(experts.EXPERT_ENVS)}")
@@ -165,9 +158,9 @@ def main(argv=None) -> int:
       raise UsageError("--train-only/--expert-out/--minutes/--timesteps/--num-envs/--trainer/"
                        "--ppo-overrides/--sac-overrides/--epoch-steps/--mjx-solver only apply when "
                        "training (without --expert)")
-    trainer = args.trainer or experts.DEFAULT_TRAINER.get(args.env, "ppo")
-    if trainer not in experts.TRAINERS:
-      raise UsageError(f"unknown --trainer {trainer!r}; valid choices: {', '.join(experts.TRAINERS)}")
+    trainer = args.trainer or expert_training.DEFAULT_TRAINER.get(args.env, "ppo")
+    if trainer not in expert_training.TRAINERS:
+      raise UsageError(f"unknown --trainer {trainer!r}; valid choices: {', '.join(expert_training.TRAINERS)}")
     overrides = _trainer_overrides(args, trainer) if training else None
     if args.train_only and args.out:
       raise UsageError("--train-only collects no dataset; drop --out")
@@ -193,7 +186,7 @@ def main(argv=None) -> int:
         saved["sha"] = experts.save_expert(expert_out, params, desc)
 
       t0 = time.time()
-      params, desc = experts.train_expert(
+      params, desc = expert_training.train_expert(
           args.env, seed=args.seed, minutes=args.minutes, num_timesteps=args.timesteps,
           backend=args.backend, overrides=overrides, eval_episodes=args.eval_episodes or 128,
           epoch_steps=args.epoch_steps, checkpoint_fn=checkpoint, command=command,

@@ -10,7 +10,9 @@
 Writes ``config.json``, ``metrics.csv`` (a row per seed per epoch), ``curve.png`` and orbax
 checkpoints into ``--out``. Several ``--algo`` values train in one process, epochs in turn
 (``lazyrl.run.runner.train_interleaved``: same epochs for every run, imports and dataset paid once),
-each into ``--out/ENV-ALGO``; ``--resume`` of that parent folder continues them all.
+each into ``--out/ENV-ALGO``; ``--resume`` of that parent folder continues them all. The runs, their
+dataset (a larger one than the preset's ν is used whole) and the training are
+``lazyrl.run.launch``'s: a program calling it gets the same runs from the same inputs.
 ``--budget-minutes`` stops before an epoch (a round) that would overrun it. Bad flags: one line on
 stderr, exit code 2.
 """
@@ -22,17 +24,12 @@ import sys
 import time
 
 
-class _Parser(argparse.ArgumentParser):
-  def error(self, message):  # one line, exit 2, no usage dump
-    sys.stderr.write(f"train.py: error: {message}\n")
-    sys.exit(2)
-
-
 def build_parser():
-  from lazyrl.run.cli import int_at_least, positive_float
+  from lazyrl.run.cli import ArgumentParser, int_at_least, positive_float
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import BACKENDS, env_names
-  p = _Parser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+  p = ArgumentParser(prog="train.py", description=__doc__.split("\n\n")[0],
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--env", choices=env_names(), help="environment")
   p.add_argument("--algo", choices=ALGOS, nargs="+", default=["lamps"],
                  help="algorithm (default: lamps); several train interleaved in one process")
@@ -59,77 +56,42 @@ def build_parser():
   return p
 
 
-def _expert_size_from_dataset(cfg, config, overrides, exploration):
-  """A dataset larger than the preset's ν is used whole: ``expert_size`` follows it (spec §1.5 step
-  4: ν is the exploration data; e.g. ``--exploration pointmaze:50000``, the 50000-sample maze run of
-  paper Fig. 4). A smaller one keeps the preset (and ``lazyrl.init`` says it is too small)."""
-  extra = config.nu_size - config.expert_size  # the initial rows, where ν includes them
-  n = int(exploration.observations.shape[0]) - extra
-  if n <= config.expert_size:
-    return config
-  print(f"lazyrl: expert_size={n} from the exploration dataset ({n + extra} transitions; preset "
-        f"{config.expert_size}); --set expert_size=N to use only its first rows", file=sys.stderr)
-  return cfg.make_config(config.env, config.algo, **(overrides | {"expert_size": n}))
-
-
 def main(argv=None) -> int:
   t_start = time.perf_counter()
   parser = build_parser()
   args = parser.parse_args(argv)
   from lazyrl import config as cfg
-  from lazyrl.run import runner
-  from lazyrl.run import sharding
-  from lazyrl.datasets.format import load_exploration
+  from lazyrl.run import launch, runner, sharding
   from lazyrl.util.cache import enable_compilation_cache
   from lazyrl.errors import LazyRLError
 
+  out = args.resume or args.out
   try:
     if args.compile_cache not in (None, "off"):
       if os.path.exists(args.compile_cache) and not os.path.isdir(args.compile_cache):
         raise LazyRLError(f"--compile-cache {args.compile_cache!r} exists and is not a directory")
     enable_compilation_cache(args.compile_cache)
     if args.resume:
-      dirs = runner.run_dirs(args.resume)
-      records = [runner.read_run(d) for d in dirs]
-      configs = [r["config_obj"] for r in records]
-      seeds = records[0]["seeds"]
-      envs = {c.env for c in configs}
-      if len(envs) > 1 or any(r["seeds"] != seeds for r in records):
-        raise LazyRLError(f"the runs in {args.resume} differ in env or seeds; resume them one by one")
-      if args.env and args.env not in envs:
-        raise LazyRLError(f"--env {args.env} conflicts with the run in {args.resume} (env {configs[0].env})")
-      out = dirs[0] if len(dirs) == 1 else args.resume
+      plan = launch.resume_runs(args.resume, env=args.env)
     else:
       if not args.env:
         parser.error("--env is required (or --resume DIR)")
-      if len(set(args.algo)) != len(args.algo):
-        raise LazyRLError(f"--algo lists an algorithm twice: {' '.join(args.algo)}")
       overrides = dict(cfg.parse_override(s) for s in args.set)
       if args.backend:
         overrides["backend"] = args.backend
-      configs = [cfg.make_config(args.env, algo, **overrides) for algo in args.algo]
-      seeds = list(range(args.seed, args.seed + args.seeds))
-      out = args.out or runner.default_out_dir(*configs)
-      dirs = [out] if len(configs) == 1 else [os.path.join(out, f"{args.env}-{algo}") for algo in args.algo]
-      if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise LazyRLError(f"--out {args.out!r} exists and is not a directory")
+      plan = launch.new_runs(args.env, args.algo, range(args.seed, args.seed + args.seeds), overrides,
+                             out=args.out)
+    out, seeds = plan.out, plan.seeds
     devices = sharding.device_count(args.devices, len(seeds))
-    exploration = None
-    if any(c.uses_exploration for c in configs):
-      exploration = load_exploration(args.exploration or configs[0].env, env=configs[0].env)
-      if not args.resume and "expert_size" not in overrides:
-        configs = [_expert_size_from_dataset(cfg, c, overrides, exploration) if c.uses_exploration else c
-                   for c in configs]
-    epochs = args.epochs or max(c.num_epochs for c in configs)
-    print(f"lazyrl: {', '.join(c.algo for c in configs)} on {configs[0].env} ({configs[0].backend}), "
+    plan, exploration = launch.load_dataset(plan, args.exploration)
+    epochs = args.epochs or plan.epochs
+    print(f"lazyrl: {', '.join(c.algo for c in plan.configs)} on {plan.env} ({plan.configs[0].backend}), "
           f"seeds {seeds[0]}..{seeds[-1]}, {epochs} epochs on {devices} device{'s' if devices > 1 else ''} "
           f"-> {out}", file=sys.stderr)
     # the budget counts from train.py's start (imports, dataset and init included)
     budget_s = None if args.budget_minutes is None else 60.0 * args.budget_minutes - (time.perf_counter() - t_start)
-    runs = [runner.Run(c, seeds, exploration if c.uses_exploration else None, d, resume=bool(args.resume),
-                       overwrite=args.overwrite, devices=devices) for c, d in zip(configs, dirs)]
-    runner.train_interleaved(runs, epochs, progress=not args.no_progress, checkpoint_every=args.checkpoint_every,
-                             budget_s=budget_s, precompile=len(runs) > 1)
+    launch.train(plan, exploration, epochs, overwrite=args.overwrite, devices=devices,
+                 progress=not args.no_progress, checkpoint_every=args.checkpoint_every, budget_s=budget_s)
   except LazyRLError as e:
     print(f"train.py: error: {e}", file=sys.stderr)
     return 2
@@ -139,7 +101,7 @@ def main(argv=None) -> int:
   except KeyboardInterrupt:
     print("train.py: interrupted; resume with --resume", file=sys.stderr)
     return 130
-  if len(configs) == 1:
+  if len(plan.configs) == 1:
     print(f"done: {os.path.join(out, 'metrics.csv')}", file=sys.stderr)
   else:
     print(f"done: {out}/*/metrics.csv; compare: python scripts/compare_runs.py {out}/* --out {out}",

@@ -1,4 +1,4 @@
-"""The benchmark scripts on a tiny config: the JSON they write (issue: performance, item 6), the
+"""The benchmark scripts on a tiny config: the JSON they write, the
 floor arithmetic, and their bad-input exits. No timing is asserted here (timings live in
 ``benchmarks/``)."""
 import json
@@ -236,7 +236,7 @@ def test_seeds_scaling_table_ratios_out_of_memory_and_commits(tmp_path, capsys):
   md = (tmp_path / "seeds_ant_lamps_h100.md").read_text()
   rows = [l for l in md.splitlines() if l.startswith("| ") and l[2].isdigit()]
   assert [r.split("|")[1].strip() for r in rows] == ["1", "5", "20"]  # the other commit's 2 seeds left out
-  assert "| 5 | 20.00 | 2.00 (target ≤ 1.5: missed by 1.33×) | 4.00 | 16.00 | 1.25 | 30.0 | 20.0 GB |" in md
+  assert "| 5 | 20.00 | 2.00 | 4.00 | 16.00 | 1.25 | 30.0 | 20.0 GB |" in md
   assert "| 20 | out of memory |" in md and "iteration_ant_lamps_2seeds_h100.json (old)" in md
   assert (tmp_path / "seeds_ant_lamps_h100.png").stat().st_size > 0
   capsys.readouterr()

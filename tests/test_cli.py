@@ -118,13 +118,72 @@ def test_resume_of_a_damaged_run_file(tmp_path, capsys):
 
 
 def test_a_larger_exploration_dataset_is_used_whole(capsys):
-  """``--exploration pointmaze:50000`` with the preset's expert_size 10000 trains on all 50000 rows."""
+  """``--exploration pointmaze:50000`` with the preset's expert_size 10000 trains on all 50000 rows
+  (``lazyrl.run.launch.expert_size_from_dataset``, what train.py calls)."""
   from lazyrl import config as cfg
   from lazyrl.datasets.format import from_arrays
+  from lazyrl.run import launch
   config = cfg.make_config("pointmaze", "mbpo-sysid", num_sac_updates_per_step=3)
   big = from_arrays(random_arrays("pointmaze", n=config.nu_size + 500), {"env": "pointmaze", "source": "test"})
-  grown = train_script._expert_size_from_dataset(cfg, config, {"num_sac_updates_per_step": 3}, big)
+  grown = launch.expert_size_from_dataset(config, big)
   assert grown.nu_size == config.nu_size + 500 and grown.num_sac_updates_per_step == 3
+  assert grown == cfg.make_config("pointmaze", "mbpo-sysid", num_sac_updates_per_step=3, expert_size=10500)
   assert "expert_size=10500" in capsys.readouterr().err
   small = from_arrays(random_arrays("pointmaze", n=100), {"env": "pointmaze", "source": "test"})
-  assert train_script._expert_size_from_dataset(cfg, config, {}, small) is config
+  assert launch.expert_size_from_dataset(config, small) is config
+
+
+def test_launch_new_runs_and_their_folders(tmp_path):
+  """``lazyrl.run.launch.new_runs``: one config per algorithm, one run folder (or ENV-ALGO folders)."""
+  from lazyrl import config as cfg
+  from lazyrl.run import launch
+  one = launch.new_runs("hopper", ["lamps"], range(2, 4), {"patience": 3}, out=str(tmp_path / "r"))
+  assert one.configs == (cfg.make_config("hopper", "lamps", patience=3),) and one.seeds == (2, 3)
+  assert one.dirs == (one.out,) == (str(tmp_path / "r"),) and not one.resume and one.sized
+  two = launch.new_runs("hopper", ["lamps", "mbpo"], [0], out=str(tmp_path / "c"))
+  assert two.dirs == (str(tmp_path / "c" / "hopper-lamps"), str(tmp_path / "c" / "hopper-mbpo"))
+  assert two.epochs == max(c.num_epochs for c in two.configs) and two.uses_exploration
+  assert not launch.new_runs("hopper", ["mbpo"], [0], {"expert_size": 5}).sized
+  assert not launch.new_runs("hopper", ["mbpo"], [0]).uses_exploration
+
+
+def test_launch_resume_runs(tmp_path):
+  """``lazyrl.run.launch.resume_runs``: the runs of a folder, which must share env and seeds."""
+  from lazyrl import config as cfg
+  from lazyrl.errors import LazyRLError
+  from lazyrl.run import launch
+
+  def run_dir(path, env, algo, seeds):
+    path.mkdir(parents=True)
+    (path / "config.json").write_text(json.dumps({"config": cfg.make_config(env, algo).to_dict(), "seeds": seeds}))
+    return str(path)
+
+  a = run_dir(tmp_path / "p" / "hopper-lamps", "hopper", "lamps", [0, 1])
+  b = run_dir(tmp_path / "p" / "hopper-mbpo", "hopper", "mbpo", [0, 1])
+  got = launch.resume_runs(str(tmp_path / "p"))
+  assert got.resume and not got.sized and got.out == str(tmp_path / "p") and got.dirs == (a, b)
+  assert [c.algo for c in got.configs] == ["lamps", "mbpo"] and got.seeds == (0, 1)
+  single = launch.resume_runs(a, env="hopper")
+  assert single.out == a and single.dirs == (a,)
+  with pytest.raises(LazyRLError, match="--env ant conflicts with the run in"):
+    launch.resume_runs(a, env="ant")
+  run_dir(tmp_path / "p" / "hopper-mbpo-sysid", "hopper", "mbpo-sysid", [0])
+  with pytest.raises(LazyRLError, match="differ in env or seeds; resume them one by one"):
+    launch.resume_runs(str(tmp_path / "p"))
+
+
+def test_one_argument_parser_for_the_scripts(capsys):
+  """``lazyrl.run.cli.ArgumentParser``: ``PROG: error: MESSAGE``, one line, exit code 2; the
+  scripts define no parser class of their own."""
+  from lazyrl.run.cli import ArgumentParser
+  p = ArgumentParser(prog="x.py")
+  p.add_argument("--n", type=int)
+  with pytest.raises(SystemExit) as e:
+    p.parse_args(["--n", "two"])
+  assert e.value.code == 2
+  assert capsys.readouterr().err.splitlines() == ["x.py: error: argument --n: invalid int value: 'two'"]
+  scripts = os.path.join(os.path.dirname(__file__), "..", "scripts")
+  for name in sorted(os.listdir(scripts)):
+    if name.endswith(".py"):
+      text = open(os.path.join(scripts, name)).read()
+      assert "(argparse.ArgumentParser)" not in text and "argparse.ArgumentParser(" not in text, name

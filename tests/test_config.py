@@ -1,4 +1,4 @@
-"""Presets of spec §1.2, derived quantities, and rejection of bad values."""
+"""Presets of docs/algorithm.md §1.2, derived quantities, and rejection of bad values."""
 import pytest
 
 import lazyrl
@@ -49,7 +49,7 @@ def test_rollout_schedule_matches_spec():
   assert hopper.rollout_length(0) == 1 and hopper.rollout_length(149) == 15
   assert ant.rollout_length(98) == 24 and ant.rollout_length(99) == 25 and ant.rollout_length(140) == 25
   assert humanoid.rollout_length(149) == 12 == humanoid.max_rollout_length
-  # against the float formula of the spec, away from exact integer boundaries
+  # against the float formula of docs/algorithm.md, away from exact integer boundaries
   for c in (hopper, ant, humanoid):
     lo_e, hi_e, lo_l, hi_l = c.rollout_schedule
     for e in range(c.num_epochs):

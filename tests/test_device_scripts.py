@@ -1,14 +1,23 @@
-"""scripts/detached.sh: work that outlives one device call is started, collected call after call
-(partial results at every collect), and bad input is one line with exit code 2."""
+"""tools/*.sh, the tools for long jobs on a remote GPU host, and benchmarks/gpu_*.sh: tools/detached.sh
+starts a job that outlives its caller and collects it again and again (partial results at every
+collect); bad input is one line with exit code 2; every tool begins with its usage and names no
+particular machine."""
 from __future__ import annotations
 
+import glob
 import os
+import re
 import subprocess
 import tarfile
 import time
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCRIPT = os.path.join(ROOT, "scripts", "detached.sh")
+SCRIPT = os.path.join(ROOT, "tools", "detached.sh")
+TOOLS = sorted(glob.glob(os.path.join(ROOT, "tools", "*.sh")))
+GPU_BENCHMARKS = sorted(glob.glob(os.path.join(ROOT, "benchmarks", "gpu_*.sh")))
+MOVED = ("detached", "device_site", "interleaved_call", "pointmaze_runs", "train_experts_gpu")
 
 
 def _run(args, tmp_path, **env):
@@ -48,7 +57,9 @@ def test_detached_start_then_collect_partial_then_finished(tmp_path):
 def test_detached_bad_input(tmp_path):
   for args, msg in ((["bogus", "x"], "unknown verb 'bogus' (valid: start, collect)"),
                     (["collect", "never"], "nothing started as never"),
-                    (["start", "x"], "start needs a command")):
+                    (["start", "x"], "start needs a command"),
+                    ([], "usage: detached.sh start NAME COMMAND... | collect NAME"),
+                    (["start"], "usage: detached.sh")):
     r = _run(args, tmp_path)
     assert r.returncode == 2, args
     assert len(r.stderr.strip().splitlines()) == 1 and msg in r.stderr
@@ -81,7 +92,7 @@ def test_gpu_bench_call_runs_iteration_time_or_floor_per_env(tmp_path):
 
 
 def test_train_experts_gpu_sequential_trains_one_env_at_a_time(tmp_path):
-  """scripts/train_experts_gpu.sh with LAZYRL_EXPERT_SEQUENTIAL=1: the trainings run one after
+  """tools/train_experts_gpu.sh with LAZYRL_EXPERT_SEQUENTIAL=1: the trainings run one after
   another (each ends before the next starts), with the scaled budgets and 75% of the GPU memory
   each; the default runs them at once at 17% (python3 stubbed: arithmetic passes through)."""
   import sys
@@ -93,7 +104,7 @@ def test_train_experts_gpu_sequential_trains_one_env_at_a_time(tmp_path):
       'echo "start $3 $8 $XLA_PYTHON_CLIENT_MEM_FRACTION" >> "%s"\nsleep 0.5\necho "end $3" >> "%s"\n'
       % (sys.executable, events, events))
   (stub / "python3").chmod(0o755)
-  script = os.path.join(ROOT, "scripts", "train_experts_gpu.sh")
+  script = os.path.join(ROOT, "tools", "train_experts_gpu.sh")
   env = dict(os.environ, PATH=f"{stub}:{os.environ['PATH']}", LAZYRL_EXPERT_WORK=str(tmp_path / "w"),
              LAZYRL_EXPERT_ENVS="hopper walker2d")
   env.pop("XLA_PYTHON_CLIENT_MEM_FRACTION", None)
@@ -111,3 +122,40 @@ def test_train_experts_gpu_sequential_trains_one_env_at_a_time(tmp_path):
       assert [l.split()[0] for l in lines] == ["start", "start", "end", "end"], lines
       assert all(l.endswith("0.17") for l in lines if l.startswith("start"))
     assert (tmp_path / f"out{seq}" / "experts.tar").exists()
+
+
+def test_the_tools_are_in_tools_and_scripts_holds_what_a_user_runs():
+  assert sorted(os.path.basename(p) for p in glob.glob(os.path.join(ROOT, "scripts", "*"))) == [
+      "compare_runs.py", "exact_domains.py", "make_exploration.py", "train.py"]
+  assert {os.path.basename(p)[:-3] for p in TOOLS} == set(MOVED)
+  assert os.path.isfile(os.path.join(ROOT, "tools", "README.md"))
+  readme = open(os.path.join(ROOT, "tools", "README.md")).read()
+  for name in MOVED + ("parallel_runs",):
+    assert f"`{name}." in readme, name
+
+
+@pytest.mark.parametrize("path", TOOLS + GPU_BENCHMARKS, ids=os.path.basename)
+def test_every_tool_begins_with_its_usage_and_names_no_particular_machine(path):
+  text = open(path).read()
+  head = text.splitlines()[:3]
+  assert any(line.startswith("# usage") for line in head), head
+  for pattern in (r"/work/", r"#\d", r"issue", r"device call", r"lent\b", r"this session",
+                  r"scripts/(detached|device_site|interleaved_call|pointmaze_runs|train_experts_gpu)"):
+    assert not re.search(pattern, text, re.I), (pattern, path)
+
+
+@pytest.mark.parametrize("path", GPU_BENCHMARKS, ids=os.path.basename)
+def test_gpu_benchmarks_source_tools_device_site(path):
+  assert re.search(r"^\. .*tools/device_site\.sh", open(path).read(), re.M)
+
+
+@pytest.mark.parametrize("script,env,msg", [
+    ("train_experts_gpu.sh", {}, "train_experts_gpu.sh: error: usage: train_experts_gpu.sh OUTDIR [SCALE]"),
+    ("interleaved_call.sh", {}, "interleaved_call.sh: error: set NAME"),
+    ("interleaved_call.sh", {"NAME": "x"}, "interleaved_call.sh: error: set ENVS"),
+])
+def test_tools_bad_input_is_one_line_and_exit_2(script, env, msg, tmp_path):
+  e = {k: v for k, v in os.environ.items() if k not in ("NAME", "ENVS")}
+  r = subprocess.run(["bash", os.path.join(ROOT, "tools", script)], env=dict(e, WORK=str(tmp_path), **env),
+                     cwd=tmp_path, capture_output=True, text=True, timeout=60)
+  assert r.returncode == 2 and r.stderr.strip().splitlines() == [r.stderr.strip()] and msg in r.stderr, r.stderr

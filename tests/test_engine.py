@@ -5,7 +5,7 @@ import pytest
 
 import lazyrl
 from lazyrl.run import runner
-from lazyrl.engine import mbrl
+from lazyrl.engine import mbrl, pdam
 
 from engine_helpers import exploration, single_init, single_step, tiny_config
 
@@ -43,7 +43,7 @@ def test_vmap_over_seeds_equals_single_seed_calls():
       for k in ("eval_return", "critic_loss", "actor_loss", "model_loss", "model_val_score",
                 "env_steps", "sac_updates", "sac_buffer_size", "entropy"):
         np.testing.assert_allclose(bm[e][k][i], sm[e][k], rtol=1e-3, atol=1e-4, err_msg=f"{k} seed {seed} epoch {e}")
-    np.testing.assert_allclose(batched.policy.data["obs"][i], single.policy.data["obs"], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(batched.real_data.data["obs"][i], single.real_data.data["obs"], rtol=1e-4, atol=1e-4)
     for x, y in zip(jax.tree.leaves(batched.sac.actor_params), jax.tree.leaves(single.sac.actor_params)):
       np.testing.assert_allclose(x[i], y, rtol=1e-3, atol=1e-4)
     np.testing.assert_array_equal(jax.random.key_data(batched.key[i]), jax.random.key_data(single.key))
@@ -52,18 +52,18 @@ def test_vmap_over_seeds_equals_single_seed_calls():
 def test_metrics_and_counts(lamps_cfg):
   ex = exploration("halfcheetah")
   state = single_init(lamps_cfg, jax.random.key(5), ex)
-  # spec §1.5 setup: 10 initial exploration steps + 10 ν rows in D; 10 in the policy buffer
-  assert int(state.replay.size) == 20 and int(state.policy.size) == 10
+  # docs/algorithm.md §1.5 setup: 10 initial exploration steps + 10 ν rows in D; 10 in the real data
+  assert int(state.model_data.size) == 20 and int(state.real_data.size) == 10
   state, m = single_step(lamps_cfg, state)
   required = {"eval_return", "env_steps", "model_loss", "model_val_score", "critic_loss", "actor_loss",
-              "alpha", "entropy", "rollout_length"} | set(mbrl.diagnostics.METRICS)
+              "alpha", "entropy", "rollout_length"} | set(pdam.METRICS)
   assert required <= set(m)
   assert all(np.isfinite(float(v)) for v in m.values())
   assert float(m["env_steps"]) == 20 and float(m["nonfinite"]) == 0
-  # per real step: 1 on-policy + 1 ν sample into D, 1 into the policy buffer
-  assert int(state.replay.size) == 20 + 2 * 20 and int(state.policy.size) == 10 + 20
+  # per real step: 1 on-policy + 1 ν sample into D, 1 into the real data
+  assert int(state.model_data.size) == 20 + 2 * 20 and int(state.real_data.size) == 10 + 20
   # fits every 5 steps (freq_train_model / 2): 4 rollout batches of 40, but the SAC buffer holds
-  # rollout_length x batch x trains_per_epoch (= ceil(20 / 10)) = 80, half an epoch (spec §1.5 note)
+  # rollout_length x batch x trains_per_epoch (= ceil(20 / 10)) = 80, half an epoch (docs/algorithm.md §1.5 note)
   assert lamps_cfg.sac_buffer_capacity(1) == 80 and float(m["sac_buffer_size"]) == 80
   assert float(m["sac_updates"]) == (20 - 4) * 2
   assert float(m["rollout_length"]) == 1.0
@@ -101,19 +101,19 @@ def test_every_algorithm_runs_an_epoch(algo):
   ex = exploration("halfcheetah") if cfg.uses_exploration else None
   state = single_init(cfg, jax.random.key(0), ex)
   if algo == "mbpo":  # no exploration data at all; 10 initial steps only
-    assert int(state.replay.size) == 10 and state.nu["obs"].shape[0] == 0
+    assert int(state.model_data.size) == 10 and state.nu["obs"].shape[0] == 0
   else:
-    assert int(state.replay.size) == 20
+    assert int(state.model_data.size) == 20
   state, m = single_step(cfg, state)
   assert all(np.isfinite(float(v)) for v in m.values()), m
-  assert set(mbrl.diagnostics.METRICS) <= set(m)  # PDAM terms for every algorithm
+  assert set(pdam.METRICS) <= set(m)  # PDAM terms for every algorithm
   mult = 2 if algo.startswith("mbpo-sysid") else 1
   assert float(m["env_steps"]) == 20 * mult
   per_step = cfg.num_sac_updates_per_step
   fits = cfg.train_interval
   assert float(m["sac_updates"]) == (20 - (fits - 1)) * per_step
   grown = 20 if algo == "mbpo" else 40
-  assert int(state.replay.size) == (10 if algo == "mbpo" else 20) + grown
+  assert int(state.model_data.size) == (10 if algo == "mbpo" else 20) + grown
 
 
 def test_init_rejects_bad_exploration():

@@ -1,4 +1,4 @@
-"""Environments (spec §1.1): layouts, termination functions, the fast MJX reset, one LAMPS epoch each."""
+"""Environments (docs/algorithm.md §1.1): layouts, termination functions, the fast MJX reset, one LAMPS epoch each."""
 import jax
 import jax.numpy as jnp
 import numpy as np

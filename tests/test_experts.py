@@ -1,19 +1,19 @@
-"""Shipped experts: they parse and act; expert files round-trip; bad files and bad CLI input fail
-with one line (exit code 2) and overwrite nothing. CPU only, no physics compiled here."""
+"""Shipped experts (``lazyrl.datasets.experts``): they parse and act; expert files round-trip; bad
+files and bad CLI input fail with one line (exit code 2) and overwrite nothing. Training
+(``lazyrl.datasets.expert_training``) with Brax's trainers stubbed. CPU only, no physics compiled here."""
 from __future__ import annotations
 
 import importlib.util
 import json
 import os
 import pathlib
-import shutil
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lazyrl.datasets import by_name, experts
+from lazyrl.datasets import by_name, expert_training, experts
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
 
@@ -52,7 +52,7 @@ def test_shipped_expert_parses_and_acts(env):
   spec = registry.get_env_spec(env)
   d = ex.description
   assert d["env"] == env and d["observation_layout"] == spec.observation_layout
-  assert d["backend"] == "mjx" and d["algo"] in experts.TRAINERS
+  assert d["backend"] == "mjx" and d["algo"] in expert_training.TRAINERS and d["algo"] in experts.NETWORKS
   assert d["training"]["trainer"] == f"brax.training.agents.{d['algo']}.train"
   for k in ("return_mean", "return_std", "episodes"):
     assert k in d["evaluation"]
@@ -160,14 +160,41 @@ def test_default_samples():
   assert experts.default_samples("humanoid") == 51000
 
 
+def test_default_samples_follow_the_config_presets():
+  """ν's default size is the preset's |ν| (``lazyrl.config``), not a table of its own."""
+  from lazyrl.config import make_config
+  for env in experts.EXPERT_ENVS:
+    c = make_config(env)
+    assert experts.default_samples(env) == c.expert_size + c.exploration_to_model_buffer == c.nu_size
+
+
+def test_expert_training_is_above_experts():
+  """expert_training imports experts, never the reverse; the training names live in expert_training."""
+  import ast
+  mods = set()
+  for n in ast.walk(ast.parse(pathlib.Path(experts.__file__).read_text())):
+    if isinstance(n, ast.ImportFrom):
+      mods |= {n.module or ""} | {f"{n.module}.{a.name}" for a in n.names}
+    elif isinstance(n, ast.Import):
+      mods |= {a.name for a in n.names}
+  assert not any("expert_training" in m for m in mods), mods
+  assert expert_training.experts is experts
+  for name in ("train_expert", "PPO_HPARAMS", "SAC_HPARAMS", "TRAINERS", "DEFAULT_TRAINER", "HPARAMS",
+               "SAC_EPOCH_STEPS", "_StopTraining", "_brax_jax_compat", "_read_brax_checkpoint"):
+    assert hasattr(expert_training, name) and not hasattr(experts, name), name
+  for gone in ("_strong", "EXPERT_SIZE", "INITIAL_EXPLORATION"):  # lazyrl.util.jax_utils.strong, lazyrl.config
+    assert not hasattr(experts, gone), gone
+
+
 def test_cache_dir(monkeypatch, tmp_path):
+  from lazyrl.util.cache import cache_dir
   monkeypatch.setenv("LAZYRL_CACHE_DIR", str(tmp_path))
-  assert experts.cache_dir() == tmp_path
-  p = experts.cached_dataset_path("ant", "ab" * 32, 11000, 0)
+  assert cache_dir() == tmp_path
+  p = by_name.cached_dataset_path("ant", "ab" * 32, 11000, 0)
   assert p.parent == tmp_path / "exploration"
   assert "ant" in p.name and "abababab" in p.name and "11000" in p.name and "seed0" in p.name
   monkeypatch.delenv("LAZYRL_CACHE_DIR")
-  assert experts.cache_dir() == pathlib.Path.home() / ".cache" / "lazyrl"
+  assert cache_dir() == pathlib.Path.home() / ".cache" / "lazyrl"
 
 
 # ---- CLI: one line, exit 2, nothing overwritten ------------------------------------------------
@@ -283,9 +310,9 @@ def test_train_expert_builds_its_env_with_the_solver(monkeypatch, solver):
     seen.append((name, backend, mjx_solver))
     raise Stop
 
-  monkeypatch.setattr(experts.registry, "make_env", fake_make_env)
+  monkeypatch.setattr(expert_training.registry, "make_env", fake_make_env)
   with pytest.raises(Stop):
-    experts.train_expert("hopper", num_timesteps=10, mjx_solver=solver)
+    expert_training.train_expert("hopper", num_timesteps=10, mjx_solver=solver)
   assert seen == [("hopper", "mjx", solver)]
 
 
@@ -323,14 +350,14 @@ def test_train_expert_sac_keeps_the_best_policy_from_brax_checkpoints(monkeypatc
     return None, None, {}
 
   monkeypatch.setattr(sac, "train", fake_train)
-  monkeypatch.setattr(experts.registry, "make_env", lambda *a, **k: object())
+  monkeypatch.setattr(expert_training.registry, "make_env", lambda *a, **k: object())
   kept = []
-  params, desc = experts.train_expert(
+  params, desc = expert_training.train_expert(
       "hopper", trainer="sac", num_timesteps=15000, epoch_steps=5000, eval_episodes=10,
       overrides={"num_envs": 32, "batch_size": 256, "grad_updates_per_step": 16},
       checkpoint_fn=lambda p, d: kept.append(d["evaluation"]["return_mean"]))
   assert seen["num_envs"] == 32 and seen["grad_updates_per_step"] == 16
-  assert seen["reward_scaling"] == experts.SAC_HPARAMS["hopper"]["reward_scaling"]
+  assert seen["reward_scaling"] == expert_training.SAC_HPARAMS["hopper"]["reward_scaling"]
   assert seen["num_evals"] == 4 and seen["deterministic_eval"] and seen["num_eval_envs"] == 10
   assert kept == [10.0, 30.0]  # improvements only
   assert desc["algo"] == "sac" and desc["network"] == experts.DEFAULT_SAC_NETWORK
@@ -351,4 +378,4 @@ def test_train_expert_sac_keeps_the_best_policy_from_brax_checkpoints(monkeypatc
 
 def test_train_expert_rejects_unknown_trainer():
   with pytest.raises(ExplorationError, match="unknown trainer 'td3'; valid choices: ppo, sac"):
-    experts.train_expert("hopper", trainer="td3")
+    expert_training.train_expert("hopper", trainer="td3")

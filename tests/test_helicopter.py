@@ -1,4 +1,4 @@
-"""Helicopter dynamics (spec §2.2) against an independent numpy reference, fitting, rollouts, loop."""
+"""Helicopter dynamics (docs/algorithm.md §2.2) against an independent numpy reference, fitting, rollouts, loop."""
 
 import dataclasses
 
@@ -21,7 +21,7 @@ def x64():
     yield
 
 
-# ---------------------------------------------------------------- numpy reference, written from the spec text
+# ---------------------------------------------------------------- numpy reference, written from docs/algorithm.md
 def np_qmul(l, r):
   lx, ly, lz, lw = l
   rx, ry, rz, rw = r

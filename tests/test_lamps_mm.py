@@ -43,8 +43,8 @@ def test_mm_weight_zero_is_lamps_and_diagnostics_change_nothing():
     assert set(out[e]) == set(ref[e]) - set(pdam.METRICS)
     for k in out[e]:
       np.testing.assert_array_equal(out[e][k], ref[e][k], err_msg=f"{k} epoch {e}")
-  for a, b in zip(jax.tree.leaves((state.sac, state.model, state.sac_buffer, state.replay, state.env_state)),
-                  jax.tree.leaves((ref_state.sac, ref_state.model, ref_state.sac_buffer, ref_state.replay,
+  for a, b in zip(jax.tree.leaves((state.sac, state.model, state.rollouts, state.model_data, state.env_state)),
+                  jax.tree.leaves((ref_state.sac, ref_state.model, ref_state.rollouts, ref_state.model_data,
                                    ref_state.env_state))):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
   np.testing.assert_array_equal(jax.random.key_data(state.key), jax.random.key_data(ref_state.key))

@@ -1,4 +1,4 @@
-"""LDS (spec Part 3): real world, Riccati against numpy, losses against numpy loops, fits, loop."""
+"""LDS (docs/algorithm.md Part 3): real world, Riccati against numpy, losses against numpy loops, fits, loop."""
 
 import jax
 import jax.numpy as jnp
@@ -48,7 +48,7 @@ def test_real_world_and_expert():
   np.testing.assert_allclose(P, np.stack(P_np), rtol=1e-10, atol=1e-18)
   cost = float(L.real_rollout(K, lds.HORIZON)[2])
   np.testing.assert_allclose(cost, np_cost(K_np, A, B), rtol=1e-8)
-  # spec Part 3: the original's expert cost, and its closed-form floor 0.5·4·(0.1·0.75^50)² from the
+  # docs/algorithm.md Part 3: the original's expert cost, and its closed-form floor 0.5·4·(0.1·0.75^50)² from the
   # four uncontrollable coordinates
   np.testing.assert_allclose(cost, 6.60466212752298e-15, rtol=1e-6)
   assert cost > 0.5 * 4 * (0.1 * 0.75 ** 50) ** 2

@@ -1,4 +1,4 @@
-"""Every loss of the engine against an independent numpy float64 computation (spec §1.3, §1.4)."""
+"""Every loss of the engine against an independent numpy float64 computation (docs/algorithm.md §1.3, §1.4)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -99,7 +99,7 @@ def test_standard_actor_loss(setup):
 
 
 def test_disadvantage_actor_loss(setup):
-  """L = mean[α log π(ã|s_e) + min Q̄(s_e, a_e) − min Q(s_e, ã)] (spec §1.4)."""
+  """L = mean[α log π(ã|s_e) + min Q̄(s_e, a_e) − min Q(s_e, ã)] (docs/algorithm.md §1.4)."""
   config, nets, actor, critic, target, batch = setup
   key = jax.random.key(9)
   loss_fn = disadvantage.make_disadvantage_actor_loss(config, nets)
@@ -165,7 +165,7 @@ def test_normalizer_matches_numpy():
 
 
 def test_model_sampling_splits_batch_among_elites():
-  """Each row is predicted by exactly one elite; the batch splits evenly (spec §1.3 sampling)."""
+  """Each row is predicted by exactly one elite; the batch splits evenly (docs/algorithm.md §1.3 sampling)."""
   e, obs, act = 4, 3, 2
   params = ensemble.init_params(jax.random.key(0), e, obs + act, obs + 1, 8, 2)
   # member m predicts delta = m (and no noise): identify which elite handled each row

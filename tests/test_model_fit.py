@@ -1,4 +1,4 @@
-"""The ensemble fit (spec §1.3) recovers a known linear-Gaussian system and picks elites by holdout."""
+"""The ensemble fit (docs/algorithm.md §1.3) recovers a known linear-Gaussian system and picks elites by holdout."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -134,7 +134,7 @@ def test_fit_same_with_chunked_and_full_holdout():
 
 @pytest.mark.parametrize("n,ratio", [(0, 0.2), (1, 0.2), (4, 0.2), (5, 0.2), (101, 0.2), (7, 0.0), (10, 0.35)])
 def test_holdout_split_counts(n, ratio):
-  """``holdout_split`` is spec §1.3's split: the last ⌊n·ratio⌋ shuffled rows are the holdout, and
+  """``holdout_split`` is docs/algorithm.md §1.3's split: the last ⌊n·ratio⌋ shuffled rows are the holdout, and
   an empty holdout scores the training rows (mbrl-lib), written here with Python integers."""
   cfg = config(validation_ratio=ratio)
   n_val = int(n * ratio)

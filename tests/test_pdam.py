@@ -12,7 +12,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from lazyrl.exact import finite_mdp as fm
 from lazyrl.engine import pdam

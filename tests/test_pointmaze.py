@@ -1,4 +1,4 @@
-"""PointMaze-large on MJX and its waypoint-controller exploration data (issue #5).
+"""PointMaze-large on MJX and its waypoint-controller exploration data.
 
 CPU-sized: two compiled programs in all (rollouts: the controller from every free cell plus
 constant pushes against walls, batched together; the data stream), each compiled once.

@@ -4,7 +4,7 @@ Each is checked against a small pure-Python / numpy reference written here: a mo
 ``ReplayBuffer`` (``add``, ``add_batch`` with its wrap-around split, ``sample`` from
 ``[0, num_stored)``, and ``maybe_replace_sac_buffer``'s resize), numpy float64 statistics
 (mbrl-lib ``Normalizer``: mean, unbiased std, std < 1e-12 -> 1), and exact rational arithmetic for
-``int(truncated_linear(...))`` (spec §1.2). The functions under test are jitted once (fixed shapes).
+``int(truncated_linear(...))`` (docs/algorithm.md §1.2). The functions under test are jitted once (fixed shapes).
 """
 import dataclasses
 import functools
@@ -230,7 +230,7 @@ def test_rollout_schedule_host_and_traced_match_exact_reference(schedule):
 
 
 def test_preset_schedules_equal_mbrl_lib_float_formula():
-  """On every preset schedule (spec §1.2) the exact integers equal mbrl-lib's float formula.
+  """On every preset schedule (docs/algorithm.md §1.2) the exact integers equal mbrl-lib's float formula.
 
   (On some other schedules float rounding makes mbrl-lib's value one less, e.g. (0, 22, 1, 23) at
   epoch 14: 15 instead of the exact 16; lazyrl uses the exact value.)

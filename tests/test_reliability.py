@@ -25,7 +25,7 @@ import pytest
 
 import lazyrl
 from lazyrl.run import checkpoint, runner
-from lazyrl.engine import mbrl
+from lazyrl.engine import numerics
 from lazyrl.engine import replay
 from lazyrl.engine import model_fit, rollouts
 
@@ -273,7 +273,7 @@ def test_injected_nan_prediction_stops_the_run_and_keeps_the_last_good_checkpoin
   assert code == 3, err
   assert not any("Traceback" in line for line in err)
   line = err[-1]
-  # the NaN predictions spread (SAC buffer -> networks -> real actions -> model data) within the
+  # the NaN predictions spread (rollouts -> networks -> real actions -> model data) within the
   # epoch; the quantity found first is named first
   assert "seed 4 (also seeds 5, 6) at epoch 1: model_predictions (then also model_loss, model_params" in line, line
   assert "last good checkpoint is kept" in line
@@ -305,9 +305,42 @@ def test_rollout_flags_nonfinite_predictions():
   assert not np.all(np.isfinite(np.asarray(stored.data["next_obs"])))
 
 
+def test_check_records_faults_the_first_found_and_the_injected():
+  """``numerics.check``: bool leaves are flags, float leaves must be finite; the first call that
+  finds a fault keeps its quantities in bits 8+; the testing aid's NaN lands at its epoch only."""
+  from flax import struct  # pylint: disable=import-outside-toplevel
+
+  @struct.dataclass
+  class State:
+    epoch: jax.Array
+    faults: jax.Array
+    finite: jax.Array
+
+  s = State(epoch=jnp.int32(0), faults=jnp.int32(0), finite=jnp.bool_(True))
+  cfg = tiny_config("halfcheetah", "lamps")
+  s, q = numerics.check(cfg, s, model_loss={"loss": jnp.float32(1.0)}, model_predictions=jnp.bool_(False))
+  assert numerics.fault_names(s.faults) == ["model_predictions"] and not bool(s.finite)
+  assert float(q["model_loss"]["loss"]) == 1.0
+  s, _ = numerics.check(cfg, s, sac_loss=jnp.array([0.0, jnp.inf]), eval_return=jnp.float32(2.0))
+  assert numerics.fault_names(s.faults) == ["model_predictions", "sac_loss"]
+  assert numerics.fault_names(s.faults, first=True) == ["model_predictions"]
+
+  inject = tiny_config("halfcheetah", "lamps", inject_nonfinite_epoch=1, inject_nonfinite_quantity="eval_return")
+  clean = State(epoch=jnp.int32(0), faults=jnp.int32(0), finite=jnp.bool_(True))
+  s, q = numerics.check(inject, clean, eval_return=jnp.float32(2.0), actor_params={"w": jnp.ones(2)})
+  assert int(s.faults) == 0 and float(q["eval_return"]) == 2.0  # not the injected epoch
+  s, q = numerics.check(inject, clean.replace(epoch=jnp.int32(1)), eval_return=jnp.float32(2.0),
+                        actor_params={"w": jnp.ones(2)})
+  assert np.isnan(float(q["eval_return"])) and np.all(np.asarray(q["actor_params"]["w"]) == 1.0)
+  assert numerics.fault_names(s.faults, first=True) == ["eval_return"]
+  off = tiny_config("halfcheetah", "lamps", check_finite=False)
+  s, _ = numerics.check(off, clean, sac_loss=jnp.float32(jnp.nan))
+  assert int(s.faults) == 0 and bool(s.finite)
+
+
 def test_fault_message_names_seed_epoch_and_quantities():
   bit = {q: 1 << i for i, q in enumerate(lazyrl.config.NONFINITE_QUANTITIES)}
-  assert mbrl.fault_names(bit["model_params"] | bit["eval_return"]) == ["model_params", "eval_return"]
+  assert numerics.fault_names(bit["model_params"] | bit["eval_return"]) == ["model_params", "eval_return"]
   ok = {"nonfinite": np.zeros(3), "eval_return": np.ones(3)}
   runner.check_finite(ok, [7, 8, 9], 2)  # no fault: no error
   bad = {"nonfinite": np.array([0.0, bit["critic_params"], 0.0]), "eval_return": np.array([1.0, np.nan, 1.0])}

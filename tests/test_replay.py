@@ -1,4 +1,4 @@
-"""Ring buffers: FIFO order, masked batch adds, wrap-around, resizing (spec §1.5)."""
+"""Ring buffers: FIFO order, masked batch adds, wrap-around, resizing (docs/algorithm.md §1.5)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -48,3 +48,11 @@ def test_sampling_only_from_written_rows():
   r = replay.add_batch(r, {"x": jnp.arange(1.0, 8.0)})
   s = replay.sample(r, jax.random.key(0), 2000)["x"]
   assert set(np.asarray(s).tolist()) == set(range(1, 8))
+
+
+def test_sample_rows_of_fixed_arrays_keeps_rows_together():
+  """``sample_rows`` (ν's sampler): every field of a drawn row comes from the same row."""
+  data = {"obs": jnp.arange(6.0)[:, None] * jnp.ones((6, 3)), "reward": jnp.arange(6.0)}
+  s = replay.sample_rows(data, jax.random.key(1), 500)
+  assert set(np.asarray(s["reward"]).tolist()) == set(range(6))
+  np.testing.assert_array_equal(np.asarray(s["obs"]), np.asarray(s["reward"])[:, None] * np.ones((1, 3)))

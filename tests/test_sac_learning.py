@@ -1,4 +1,4 @@
-"""SAC (spec §1.4) solves a trivial control task from a fixed buffer of random transitions."""
+"""SAC (docs/algorithm.md §1.4) solves a trivial control task from a fixed buffer of random transitions."""
 import jax
 import jax.numpy as jnp
 import numpy as np

@@ -1,11 +1,11 @@
-"""Seeds over several devices (issue #9): 4 host CPU devices in a subprocess, and the CLI's checks.
+"""Seeds over several devices: 4 host CPU devices in a subprocess, and the CLI's checks.
 
-Sharded runs are not bitwise equal to one-device runs on CPU: the partitioned epoch is another
-XLA compilation, which rounds some float sums differently (1e-7 relative in the first epoch; the
-op was not pinned down: a one-device run of a single seed differs from that seed of the sharded
-run too). Counts and eval returns agree exactly, losses to ~1e-6 after two epochs, hence the
-tolerance. The same program on the same device count is bitwise reproducible, which the
-checkpoint checks use.
+A sharded run is another XLA compilation, which rounds some float sums differently (1e-7 relative
+in the first epoch). On pointmaze's short (15-step) episodes of this test's config that is all it
+does: counts, keys and eval returns agree exactly, losses to ~1e-6 after two epochs, hence the
+tolerance. This is not a claim for contact-rich envs: there the last bit grows to O(1) within an
+episode and a sharded run agrees with a one-device run only in distribution (docs/reliability.md).
+The same program on the same device count is bitwise reproducible, which the checkpoint checks use.
 """
 import importlib.util
 import json

@@ -1,4 +1,4 @@
-"""WideTree (spec §4): MDP, model class, losses against exact expectations, Hedge loop."""
+"""WideTree (docs/algorithm.md Part 4): MDP, model class, losses against exact expectations, Hedge loop."""
 
 import jax
 import jax.numpy as jnp

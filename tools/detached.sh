@@ -1,23 +1,26 @@
 #!/usr/bin/env bash
-# Work longer than one device call (10 minutes), on the lent machine: start a command in its own
-# process session, so that it outlives the call (while the machine stays warm, i.e. while each
-# next call follows within the idle release), then collect what it wrote, call after call.
+# usage: bash tools/detached.sh start NAME COMMAND...   # COMMAND runs with OUT=$WORK/NAME; returns at once
+#        WAIT_S=560 bash tools/detached.sh collect NAME # waits up to WAIT_S s for it to end, then packs
+#                                                       # $WORK/NAME (finished or not) into $OUT/NAME.tar
 #
-#   bash scripts/detached.sh start NAME COMMAND...   # COMMAND runs with OUT=$WORK/NAME (its results
-#                                                    # folder); returns at once
-#   WAIT_S=560 bash scripts/detached.sh collect NAME # waits up to WAIT_S for it to end, then packs
-#                                                    # $WORK/NAME (finished or not) into $OUT/NAME.tar
-# WORK (/tmp/detached). The command's output is $WORK/NAME/detached.log (in the tar); collect prints
-# its last lines and "running" or "finished (rc N)". Each collect brings back everything so far, so
-# a machine taken back mid-way loses only what came after the last collect.
+# A job that outlives the shell (or remote command) that started it: `start` runs COMMAND in its own
+# process session (setsid, nohup), so it keeps running after the caller disconnects; each `collect`
+# brings back everything it wrote so far, so a host that goes away mid-job loses only what came
+# after the last collect. Run `collect` again and again until it says "finished".
+# Environment: WORK, the jobs' folders (default ${TMPDIR:-/tmp}/lazyrl-detached); OUT, where collect
+# writes NAME.tar (default runs, relative to the current folder); WAIT_S, seconds collect waits
+# for the job to end (560); TAIL, log lines collect prints (15). The command's output is
+# $WORK/NAME/detached.log (in the tar); collect prints its last TAIL lines and "running" or
+# "finished (rc N)".
 set -u
-WORK=${WORK:-/tmp/detached}; OUT=${OUT:-/tmp/out}
-verb=${1:?usage: detached.sh start NAME COMMAND... | collect NAME}; NAME=${2:?NAME}; shift 2
+WORK=${WORK:-${TMPDIR:-/tmp}/lazyrl-detached}; OUT=${OUT:-runs}
+[ $# -ge 2 ] || { echo "detached.sh: error: usage: detached.sh start NAME COMMAND... | collect NAME" >&2; exit 2; }
+verb=$1; NAME=$2; shift 2
 D=$WORK/$NAME
 case $verb in
   start)
     [ $# -gt 0 ] || { echo "detached.sh: error: start needs a command" >&2; exit 2; }
-    rm -rf "$D"; mkdir -p "$D"
+    rm -rf "$D"; mkdir -p "$D" || exit 1
     OUT=$D setsid nohup bash -c '"$@"; echo $? > "$OUT/rc"' detached "$@" > "$D/detached.log" 2>&1 < /dev/null &
     echo $! > "$WORK/$NAME.pid"; echo "started $NAME: pid $!" ;;
   collect)

@@ -1,25 +1,32 @@
 #!/usr/bin/env bash
-# One device call of `train.py --algo A B C` (several algorithms interleaved in one process, the
-# same epochs for each) per env, for a wall-clock budget, then the side-by-side table and plot per
-# env: the campaigns behind results/lamps-mm/ (issue #8) and results/pointmaze/ (#5).
+# usage (repo root):  ENVS="ENV[:EXPLORATION] ..." NAME=NAME [ALGOS="A B ..."] [BUDGET_MIN=M] \
+#                       [SEEDS=N] [TRAIN_FLAGS="..."] [METRICS="m ..."] bash tools/interleaved_call.sh
+#   e.g. ENVS="halfcheetah hopper" ALGOS="lamps lamps-mm mbpo-sysid" NAME=lamps-mm BUDGET_MIN=8.3 \
+#          TRAIN_FLAGS="--set mjx_solver=fast" bash tools/interleaved_call.sh
 #
-# usage (device machine, repo root):
-#   ENVS="halfcheetah hopper" ALGOS="lamps lamps-mm mbpo-sysid" NAME=lamps-mm BUDGET_MIN=8.3 \
-#     TRAIN_FLAGS="--set mjx_solver=fast" bash scripts/interleaved_call.sh
-#   an ENVS entry is ENV or ENV:EXPLORATION (train.py's --exploration, e.g. pointmaze:pointmaze:50000;
-#   its folder is then ENV-<samples>); SEEDS (5), OUT (/tmp/out), WORK (/tmp/interleaved),
-#   METRICS (the compared metrics.csv columns, default eval_return)
+# `train.py --algo A B C` (several algorithms interleaved in one process, the same epochs for each)
+# per env for a wall-clock budget, then the side-by-side table and plot per env (compare_runs.py).
+# An ENVS entry is ENV or ENV:EXPLORATION (train.py's --exploration, e.g. pointmaze:pointmaze:50000;
+# its folder is then ENV-<samples>). Environment: ALGOS ("lamps lamps-mm mbpo-sysid"), SEEDS (5),
+# BUDGET_MIN (8.5; each train.py gets SIGINT a minute after it), OUT (where $NAME.tar goes, default
+# runs), WORK (the runs' folder, default ${TMPDIR:-/tmp}/lazyrl-interleaved), METRICS (the compared
+# metrics.csv columns, default eval_return), TRAIN_FLAGS (more train.py flags), LAZYRL_COMMIT (the
+# commit recorded in device.txt, default git's HEAD).
 # With several ENVS, one process per entry runs at the same time (each gets 0.9/len(ENVS) of the GPU's
 # memory; they are time-sliced on the card, their compiles overlap on the host's cores).
 # Results: one file, $OUT/$NAME.tar, holding $NAME/device.txt (card, commit, commands) and per entry
 # $NAME/<folder>/{<env>-<algo>/{config.json,metrics.csv,curve.png},compare.md,compare.png,log.txt}.
 # No checkpoints are written (--checkpoint-every 100000).
-# Longer than one device call (10 minutes): scripts/detached.sh.
+# On a GPU host with wheels in .whl/ (see tools/README.md) it installs them first (tools/device_site.sh).
+# A budget longer than the connection to the host lasts: run it under tools/detached.sh.
 set -u
-NAME=${NAME:?set NAME}; OUT=${OUT:-/tmp/out}; WORK=${WORK:-/tmp/interleaved}; RES=$WORK/$NAME
+for v in NAME ENVS; do
+  [ -n "${!v:-}" ] || { echo "interleaved_call.sh: error: set $v (usage: ENVS=\"ENV ...\" NAME=NAME bash tools/interleaved_call.sh)" >&2; exit 2; }
+done
+OUT=${OUT:-runs}; WORK=${WORK:-${TMPDIR:-/tmp}/lazyrl-interleaved}; RES=$WORK/$NAME
 . "$(dirname "$0")/device_site.sh"
 export PYTHONUNBUFFERED=1
-ENVS=${ENVS:?set ENVS}; ALGOS=${ALGOS:-"lamps lamps-mm mbpo-sysid"}
+ALGOS=${ALGOS:-"lamps lamps-mm mbpo-sysid"}
 N=$(echo $ENVS | wc -w)
 if [ "$N" -gt 1 ] && command -v nvidia-smi >/dev/null; then
   export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-$(python3 -c "print(round(0.9 / $N, 2))")}

@@ -1,27 +1,28 @@
-"""Run configuration: one frozen, hashable dataclass with the paper's per-env presets (spec §1.2).
+"""Run configuration: one frozen, hashable dataclass with the paper's per-env presets (docs/algorithm.md §1.2).
 
 ``make_config(env, algo, **overrides)`` is the only way users should build a :class:`Config`; it
-applies the presets of spec §1.2 (the ``L`` / ``S`` / ``M`` columns) and validates every value.
-Field names are the spec's hyperparameter names. A ``Config`` is passed to jitted functions as a
+applies the presets of docs/algorithm.md §1.2 (the ``L`` / ``S`` / ``M`` columns) and validates every value.
+Field names are the original code's hyperparameter names. A ``Config`` is passed to jitted functions as a
 static argument, so changing any field means one new compilation, and equal configs share one.
 
-Paper vs public code (spec §1.2, Part 5), each behind a named field:
+Paper vs public code (docs/algorithm.md §1.2, Part 5), each behind a named field:
 
 * ``sysid_preset``: ``"paper"`` (default, the paper's Appendix: MBPO-SysID uses 400 rollouts / 20
   updates per step, hopper 400 / 40; the 2x variant doubles both) or ``"repo"`` (the checked-in
   ``sysid_<env>.yaml`` values: cheetah 800/20, hopper 800/30, walker 800/30, ant 400/20,
   humanoid 1000/40, maze 400/20). LAMPS always uses its checked-in ``lambs_<env>.yaml`` values.
-* ``actor_state_source`` (spec §1.5 step 5): where LAMPS's disadvantage actor update takes its
+* ``actor_state_source`` (docs/algorithm.md §1.5 step 5): where LAMPS's disadvantage actor update takes its
   states. ``"mixture"`` (default, the code): ν with probability ``policy_exp_ratio``, else the
-  learner's policy buffer (all MuJoCo configs have ratio 0, so: the policy buffer; pointmaze 0.5).
-  ``"exploration"``: always ν (the paper's description). ``"policy_buffer"``: never ν.
+  learner's own real transitions, the policy buffer (all MuJoCo configs have ratio 0, so: the
+  policy buffer; pointmaze 0.5). ``"exploration"``: always ν (the paper's description).
+  ``"policy_buffer"``: never ν.
 * ``algo="lamps-mm"`` (experimental, beyond the paper's deep experiments): LAMPS whose model loss
   adds ``mm_weight`` x the value-moment loss of paper Alg. 4 over the value functions of the last
   ``mm_num_values`` epochs (``lazyrl.engine.mm``); LAMPS's presets. ``pdam_*`` fields control
   the PDAM diagnostics (paper Lemma 4.1, ``lazyrl.engine.pdam``) logged for every algorithm.
 * ``model_train_interval``: env steps between model fits. ``None`` = the code's cadence:
   ``freq_train_model // 2`` for LAMPS / MBPO-SysID (8 fits per 1000-step epoch), ``freq_train_model``
-  for MBPO (spec §1.5 step 4, §1.6).
+  for MBPO (docs/algorithm.md §1.5 step 4, §1.6).
 """
 from __future__ import annotations
 
@@ -29,6 +30,8 @@ import dataclasses
 import math
 import typing
 from typing import Any, Optional
+
+import numpy as np
 
 from lazyrl.envs import registry
 from lazyrl.util.jax_utils import MATMUL_PRECISIONS
@@ -40,14 +43,30 @@ ACTOR_STATE_SOURCES = ("mixture", "exploration", "policy_buffer")
 MM_VALUE_SAMPLINGS = ("all", "one")  # LAMPS-MM: value functions evaluated per model minibatch
 SYSID_PRESETS = ("paper", "repo")
 # What ``check_finite`` watches inside the compiled epoch; bit i of the ``nonfinite`` metric is
-# quantity i (lazyrl.engine.mbrl.fault_names decodes it).
+# quantity i (lazyrl.engine.numerics.fault_names decodes it).
 NONFINITE_QUANTITIES = ("model_loss", "model_params", "model_predictions", "sac_loss", "actor_params",
                         "critic_params", "eval_return")
 
 
+def rollout_length_at(schedule: tuple[int, int, int, int], epoch, xp=np):
+  """The rollout length of an epoch (0-based) as int32: docs/algorithm.md §1.2's
+  ``int(truncated_linear(min_epoch, max_epoch, min_len, max_len, epoch + 1))``, i.e.
+  ``int(min_len + min(1, (x - min_epoch)/(max_epoch - min_epoch))·(max_len - min_len))`` for
+  ``x = epoch + 1 > min_epoch`` (else ``min_len``), in exact integer arithmetic.
+
+  The one formula of the schedule: ``xp=numpy`` on the host (:meth:`Config.rollout_length`, static
+  buffer shapes), ``xp=jax.numpy`` on a traced epoch (:func:`lazyrl.engine.rollouts.rollout_length`).
+  ``epoch`` may be an array of epochs.
+  """
+  lo_e, hi_e, lo_l, hi_l = schedule
+  x = xp.asarray(epoch, xp.int32) + 1
+  grown = lo_l + (xp.minimum(x - lo_e, hi_e - lo_e) * (hi_l - lo_l)) // (hi_e - lo_e)
+  return xp.where(x <= lo_e, lo_l, grown).astype(xp.int32)
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
-  """Every hyperparameter of one run (spec §1.2-1.6). Build it with :func:`make_config`."""
+  """Every hyperparameter of one run (docs/algorithm.md §1.2-1.6). Build it with :func:`make_config`."""
 
   env: str
   algo: str = "lamps"
@@ -64,14 +83,14 @@ class Config:
 
   # Exploration data ν and initial data.
   expert_size: int = 10_000             # ν rows beyond the first ``exploration_to_model_buffer``
-  exploration_to_model_buffer: int = 1000  # first ν rows also put into the model-training buffer
+  exploration_to_model_buffer: int = 1000  # first ν rows also put into the model's training data D
   exploration_includes_initial: bool = True  # |ν| = expert_size + exploration_to_model_buffer (maze: expert_size)
   initial_exploration_steps: int = 1000  # untrained learner, sampled actions, before epoch 0
   model_exp_ratio: float = 0.0          # P(rollout starts from ν) per model fit
   policy_exp_ratio: float = 0.0         # LAMPS: P(actor batch from ν); > 1 means the standard SAC update
   actor_state_source: str = "mixture"
 
-  # Dynamics-model ensemble (spec §1.3).
+  # Dynamics-model ensemble (docs/algorithm.md §1.3).
   ensemble_size: int = 7
   num_elites: int = 5
   model_hidden_size: int = 200
@@ -87,17 +106,17 @@ class Config:
   model_min_logvar: float = -10.0
   model_max_logvar: float = 0.5
 
-  # Model training cadence and branched rollouts (spec §1.5 step 4).
+  # Model training cadence and branched rollouts (docs/algorithm.md §1.5 step 4).
   freq_train_model: int = 250
   model_train_interval: Optional[int] = None
   effective_model_rollouts_per_step: int = 400
   rollout_schedule: tuple[int, int, int, int] = (20, 150, 1, 1)  # min_epoch, max_epoch, min_len, max_len
   num_epochs_to_retain_sac_buffer: int = 1
 
-  # SAC (spec §1.4).
+  # SAC (docs/algorithm.md §1.4).
   num_sac_updates_per_step: int = 20
   sac_updates_every_steps: int = 1
-  real_data_ratio: float = 0.0          # P(an update's batch comes from the real model-training buffer)
+  real_data_ratio: float = 0.0          # P(an update's batch comes from D, not from the rollouts)
   sac_gamma: float = 0.99
   sac_tau: float = 0.005
   sac_alpha: float = 0.2
@@ -108,16 +127,20 @@ class Config:
   sac_hidden_size: int = 512
   sac_lr: float = 3e-4
   sac_batch_size: int = 256
+  # Control runs (tests/test_learning.py): False skips every actor step, so the actor keeps its
+  # initial parameters while critics, α and the model train as usual. True: the algorithm.
+  sac_update_actor: bool = True
 
   # Diagnostics.
   check_finite: bool = True             # flag NaN/inf in losses, parameters and predictions
   # Testing aid (never set in real runs): at epoch ``inject_nonfinite_epoch`` (0-based; -1 = off),
-  # lamps_step makes ``inject_nonfinite_quantity`` (one of NONFINITE_QUANTITIES) NaN.
+  # lamps_step makes ``inject_nonfinite_quantity`` (one of NONFINITE_QUANTITIES) NaN
+  # (lazyrl.engine.numerics.inject).
   inject_nonfinite_epoch: int = -1
   inject_nonfinite_quantity: str = "model_loss"
   # PDAM terms (paper Lemma 4.1, lazyrl.engine.pdam) estimated at every epoch end.
   pdam_diagnostics: bool = True
-  pdam_batch_size: int = 1024           # rows of ν and of the policy buffer per estimate
+  pdam_batch_size: int = 1024           # rows of ν and of the learner's real data per estimate
   pdam_action_samples: int = 4          # sampled actions per V(s) (deterministic policy: its action)
 
   # LAMPS-MM (algo "lamps-mm", experimental): value-moment model loss of paper Alg. 4.
@@ -152,12 +175,12 @@ class Config:
 
   @property
   def uses_exploration(self) -> bool:
-    """MBPO uses no exploration data at all (spec §1.6)."""
+    """MBPO uses no exploration data at all (docs/algorithm.md §1.6)."""
     return self.algo != "mbpo"
 
   @property
   def nu_size(self) -> int:
-    """Rows of the exploration dataset that form ν (spec §1.5 step 4)."""
+    """Rows of the exploration dataset that form ν (docs/algorithm.md §1.5 step 4)."""
     if not self.uses_exploration:
       return 0
     return self.expert_size + (self.exploration_to_model_buffer if self.exploration_includes_initial else 0)
@@ -182,24 +205,20 @@ class Config:
 
   @property
   def env_steps_multiplier(self) -> int:
-    """MBPO-SysID logs 2 x env steps: it counts the copied ν sample as an interaction (spec §1.6)."""
+    """MBPO-SysID logs 2 x env steps: it counts the copied ν sample as an interaction (docs/algorithm.md §1.6)."""
     return 2 if self.is_sysid else 1
 
   def rollout_length(self, epoch: int) -> int:
-    """Host-side rollout length of an epoch (0-based), spec §1.2 ``truncated_linear(..., epoch+1)``."""
-    lo_e, hi_e, lo_l, hi_l = self.rollout_schedule
-    x = epoch + 1
-    if x <= lo_e:
-      return int(lo_l)
-    # int(lo_l + min(1, (x - lo_e)/(hi_e - lo_e)) * (hi_l - lo_l)) in exact integer arithmetic.
-    return int(lo_l + (min(x - lo_e, hi_e - lo_e) * (hi_l - lo_l)) // (hi_e - lo_e))
+    """Host-side rollout length of an epoch (0-based): :func:`rollout_length_at` of the schedule."""
+    return int(rollout_length_at(self.rollout_schedule, epoch))
 
   @property
   def max_rollout_length(self) -> int:
-    return max(self.rollout_length(e) for e in range(self.num_epochs))
+    return int(np.max(rollout_length_at(self.rollout_schedule, np.arange(self.num_epochs))))
 
   def sac_buffer_capacity(self, rollout_length: int) -> int:
-    """mbrl-lib's model-buffer capacity for a rollout length (spec §1.5, epoch start)."""
+    """mbrl-lib's model-buffer capacity for a rollout length (docs/algorithm.md §1.5, epoch start): the rows of
+    model rollouts kept (``TrainingState.rollouts``); an int, or int32 for a traced length."""
     return (rollout_length * self.rollout_batch_size * self.trains_per_epoch
             * self.num_epochs_to_retain_sac_buffer)
 
@@ -223,7 +242,7 @@ class Config:
     return d
 
 
-# ---- presets (spec §1.2) --------------------------------------------------------------------
+# ---- presets (docs/algorithm.md §1.2) --------------------------------------------------------------------
 # Per env: values shared by every algorithm.
 _ENV = {
     "halfcheetah": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
@@ -247,20 +266,56 @@ _ENV = {
                       sac_target_entropy=-0.05, sac_hidden_size=512, sac_lr=3e-4,
                       epoch_length=800, episode_length=800, exploration_includes_initial=False,
                       sac_policy="deterministic"),
+    # Small tasks (lazyrl.envs.small). inverted_pendulum and pusher: mbrl-lib 0.2.0's
+    # conf/overrides/mbpo_inv_pendulum.yaml / mbpo_pusher.yaml (model: its gaussian_mlp_ensemble,
+    # 7 x 4 x 200, our defaults), changed only where marked. inverted_double_pendulum and reacher
+    # have no mbrl-lib MBPO config: they take the values of their closest relative, as marked.
+    "inverted_pendulum": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(1, 15, 1, 1),
+                              sac_target_update_interval=1, sac_automatic_entropy_tuning=True,
+                              sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4,
+                              epoch_length=250, episode_length=1000),
+    # As inverted_pendulum (same cart-pole family, 1000-step episodes, a termination rule).
+    "inverted_double_pendulum": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(1, 15, 1, 1),
+                                     sac_target_update_interval=1, sac_automatic_entropy_tuning=True,
+                                     sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4,
+                                     epoch_length=250, episode_length=1000),
+    # pusher: epoch_length 100 (mbrl-lib: 150 = its trial_length on its own pets_pusher env): one
+    # epoch is one episode of gym's Pusher (100 steps, which Brax's pusher follows).
+    "pusher": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
+                   sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
+                   sac_target_entropy=-0.05, sac_hidden_size=256, sac_lr=3e-4,
+                   epoch_length=100, episode_length=100),
+    # reacher: as pusher (manipulator, no termination); one epoch = one gym Reacher episode (50).
+    "reacher": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
+                    sac_target_entropy=-0.05, sac_hidden_size=256, sac_lr=3e-4,
+                    epoch_length=50, episode_length=50),
 }
 # Per (env, algo): (num_steps, effective_model_rollouts_per_step, num_sac_updates_per_step).
 _LAMPS = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 100, 20),
           "walker2d": (150_000, 400, 20), "ant": (150_000, 400, 20),
-          "humanoid": (150_000, 400, 20), "pointmaze": (200_000, 400, 20)}
+          "humanoid": (150_000, 400, 20), "pointmaze": (200_000, 400, 20),
+          # Small tasks: mbrl-lib's MBPO steps / rollouts / updates (inverted_pendulum 20000/400/10,
+          # pusher 20000/400/20); double pendulum 50000 (as pendulum, more steps; not measured),
+          # reacher 15000 (mbrl-lib's pets_reacher num_steps) with pusher's 400/20.
+          "inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
+          "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
 _SYSID_PAPER = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 400, 40),
                 "walker2d": (150_000, 400, 20), "ant": (150_000, 400, 20),
-                "humanoid": (150_000, 400, 20), "pointmaze": (100_000, 400, 20)}
+                "humanoid": (150_000, 400, 20), "pointmaze": (100_000, 400, 20),
+                "inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
+                "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
 _SYSID_REPO = {"halfcheetah": (150_000, 800, 20), "hopper": (150_000, 800, 30),
                "walker2d": (150_000, 800, 30), "ant": (150_000, 400, 20),
-               "humanoid": (150_000, 1000, 40), "pointmaze": (100_000, 400, 20)}
+               "humanoid": (150_000, 1000, 40), "pointmaze": (100_000, 400, 20),
+               # no checked-in sysid_<env>.yaml for the small tasks: the paper preset's values
+               "inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
+               "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
 _MBPO = {"halfcheetah": (400_000, 400, 10), "hopper": (125_000, 400, 40),
          "walker2d": (300_000, 400, 20), "ant": (300_000, 400, 20),
-         "humanoid": (300_000, 400, 20), "pointmaze": (400_000, 400, 10)}
+         "humanoid": (300_000, 400, 20), "pointmaze": (400_000, 400, 10),
+         "inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
+         "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
 # Algorithm-level values (conf/algorithm/*.yaml).
 _ALGO = {
     "lamps": dict(num_eval_episodes=5, initial_exploration_steps=1000),
@@ -269,13 +324,13 @@ _ALGO = {
     "mbpo-sysid-2x": dict(num_eval_episodes=1, initial_exploration_steps=1000),
     "mbpo": dict(num_eval_episodes=1, initial_exploration_steps=10_000),
 }
-# MBPO on pointmaze uses the Gaussian policy and its own SAC values (spec §1.2, M column).
+# MBPO on pointmaze uses the Gaussian policy and its own SAC values (docs/algorithm.md §1.2, M column).
 _MBPO_POINTMAZE = dict(model_wd=1e-5, rollout_schedule=(20, 150, 1, 1), sac_target_update_interval=1,
                        sac_target_entropy=-1.0, sac_policy="gaussian")
 
 
 def preset(env: str, algo: str = "lamps", sysid_preset: str = "paper") -> dict[str, Any]:
-  """The spec §1.2 field values of ``(env, algo)`` before user overrides."""
+  """The docs/algorithm.md §1.2 field values of ``(env, algo)`` before user overrides."""
   if env not in _ENV:
     raise LazyRLError(f"no hyperparameter preset for env {env!r}; valid choices: {', '.join(_ENV)}")
   if algo not in ALGOS:
@@ -400,7 +455,7 @@ def validate(config: Config) -> Config:
 
 
 def make_config(env: str, algo: str = "lamps", **overrides: Any) -> Config:
-  """The paper's configuration of ``algo`` on ``env`` (spec §1.2), with ``overrides`` applied.
+  """The paper's configuration of ``algo`` on ``env`` (docs/algorithm.md §1.2), with ``overrides`` applied.
 
   Raises:
     LazyRLError (a ``ValueError``): unknown env, algo or field name, wrongly typed or impossible

@@ -2,7 +2,10 @@
 for pointmaze, the waypoint controller) on first use and cached in :func:`lazyrl.util.cache.cache_dir`.
 
 ``load_exploration("ant")`` is the default dataset of ant, ``load_exploration("pointmaze:50000")``
-one of pointmaze's two sizes, ``load_exploration(path)`` a file (:mod:`lazyrl.datasets.format`).
+one of pointmaze's two sizes, ``load_exploration(path)`` a file (:mod:`lazyrl.datasets.format`):
+a ``.npz``, an HDF5 file (D4RL's layout) or a Minari dataset directory, and
+``load_exploration("minari:D4RL/pointmaze/large-v2", env="pointmaze")`` a Minari dataset already
+in Minari's local folder (:mod:`lazyrl.datasets.offline`; nothing is downloaded).
 """
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ import pathlib
 
 import numpy as np
 
-from lazyrl.datasets import experts, maze_waypoints
+from lazyrl.datasets import experts, maze_waypoints, offline
 from lazyrl.datasets.format import Exploration, from_arrays, read_exploration_file, save_exploration
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
@@ -75,13 +78,18 @@ def load_exploration(path_or_env: str | os.PathLike, env: str | None = None) -> 
   """Loads an exploration dataset: a file path, or an env name for the shipped default.
 
   Args:
-    path_or_env: a ``.npz`` written by :func:`save_exploration`, or an env name (``"ant"``) for
-      the shipped default, optionally with a sample count (``"pointmaze:50000"``).
-    env: if given, the dataset must have been made for this env.
+    path_or_env: a ``.npz`` or ``.hdf5`` written by :func:`save_exploration`; a D4RL-style HDF5
+      file or a Minari dataset directory made by another tool; ``minari:DATASET_ID`` for a
+      Minari dataset in Minari's local folder; or an env name (``"ant"``) for the shipped
+      default, optionally with a sample count (``"pointmaze:50000"``).
+    env: if given, the dataset must have been made for this env. Required for D4RL-style and
+      Minari data, which name no lazyrl env.
   Returns:
     An :class:`Exploration` of JAX arrays for :func:`lazyrl.init`.
   """
   p = os.fspath(path_or_env)
+  if not os.path.exists(p) and p.startswith(offline.MINARI_PREFIX):
+    p = offline.resolve_minari_id(p)
   default = None if os.path.exists(p) else parse_default_name(p)
   if default is not None:
     name, samples = default

@@ -1,4 +1,4 @@
-"""Exploration datasets ν (paper §3, spec §1.5 step 4): file format, saving, loading, validation.
+"""Exploration datasets ν (paper §3, docs/algorithm.md §1.5 step 4): file format, saving, loading, validation.
 
 A dataset is one ``.npz`` file holding the D4RL keys ``observations, actions, next_observations,
 rewards, terminals, timeouts`` (float32 / bool arrays, one row per transition) and a JSON
@@ -6,6 +6,12 @@ rewards, terminals, timeouts`` (float32 / bool arrays, one row per transition) a
 ``checksum`` (SHA-256 of the arrays, checked on every load). ``terminals`` marks true terminations;
 ``timeouts`` marks time-limit truncations and stream breaks (neither is ever bootstrapped through).
 Files are written atomically (temporary file, then rename), so a crash never leaves half a dataset.
+
+A path ending in ``.hdf5`` or ``.h5`` is written as a D4RL-style HDF5 file instead (the same
+arrays as root datasets, the metadata in an attribute), and :func:`read_exploration_file` also
+reads D4RL-style HDF5 files and Minari dataset directories made by other tools
+(:mod:`lazyrl.datasets.offline`; needs ``pip install 'lazyrl[datasets]'``). Those name no lazyrl
+env, so the caller names it (``env``); their arrays get the same checks as a ``.npz``.
 """
 from __future__ import annotations
 
@@ -20,6 +26,7 @@ import jax
 import numpy as np
 from flax import struct
 
+from lazyrl.datasets import offline
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
 from lazyrl.util.files import atomic_write_bytes
@@ -106,7 +113,8 @@ def save_exploration(path: str | os.PathLike, arrays: Mapping[str, Any],
   """Writes a dataset file atomically; returns its checksum.
 
   Args:
-    path: destination ``.npz`` path (parent directories are created).
+    path: destination ``.npz`` path, or ``.hdf5``/``.h5`` for a D4RL-style HDF5 file (parent
+      directories are created).
     arrays: numpy arrays under the D4RL keys of :data:`KEYS`.
     metadata: JSON-serialisable; must hold ``env``. ``count``, ``checksum``, ``format_version`` and
       (where the env is registered) ``observation_layout`` are filled in.
@@ -122,22 +130,16 @@ def save_exploration(path: str | os.PathLike, arrays: Mapping[str, Any],
   meta["format_version"] = FORMAT_VERSION
   if env in registry.env_names():
     meta.setdefault("observation_layout", registry.get_env_spec(env).observation_layout)
+  if offline.has_hdf5_suffix(path):
+    offline.write_hdf5(path, arrays, meta)
+    return meta["checksum"]
   buf = io.BytesIO()
   np.savez(buf, metadata=np.asarray(json.dumps(meta, sort_keys=True)), **arrays)
   atomic_write_bytes(os.fspath(path), buf.getvalue())
   return meta["checksum"]
 
 
-def read_exploration_file(path: str | os.PathLike,
-                          env: str | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-  """Reads and validates a dataset file; returns ``(arrays, metadata)`` as numpy.
-
-  Raises :class:`ExplorationError` (one line) when the file is missing, truncated, not a dataset,
-  fails its checksum, or was made for another env or observation layout than ``env``.
-  """
-  path = os.fspath(path)
-  if not os.path.exists(path):
-    raise ExplorationError(f"exploration file {path!r} does not exist")
+def _read_npz(path: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
   try:
     with np.load(path, allow_pickle=False) as z:
       names = set(z.files)
@@ -149,6 +151,56 @@ def read_exploration_file(path: str | os.PathLike,
     raise
   except (OSError, ValueError, zipfile.BadZipFile, EOFError, json.JSONDecodeError, KeyError) as e:
     raise ExplorationError(f"{path}: unreadable or truncated exploration file ({type(e).__name__})") from None
+  return arrays, meta
+
+
+def _foreign_metadata(path: str, env: str | None, arrays: Mapping[str, np.ndarray],
+                      facts: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+  """Arrays and lazyrl metadata of data made by another tool, for ``env`` (which must be named)."""
+  kind = "a Minari dataset" if os.path.isdir(path) else "an HDF5 file without lazyrl metadata"
+  if env is None:
+    raise ExplorationError(f"{path}: {kind} names no lazyrl env; name the env it is for "
+                           f"(env=..., or --env); valid choices: {', '.join(registry.env_names())}")
+  if env not in registry.env_names():
+    raise ExplorationError(f"unknown env {env!r}; valid choices: {', '.join(registry.env_names())}")
+  missing = [k for k in KEYS if k not in arrays]
+  if missing:
+    raise ExplorationError(f"{path}: missing arrays {missing}")
+  for k in ("terminals", "timeouts"):
+    a = np.asarray(arrays[k])
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+      raise ExplorationError(f"{path}: {k!r} holds non-finite values (NaN or inf)")
+  arrays = _normalise_arrays(arrays)
+  meta = dict(facts, env=env, count=int(arrays["observations"].shape[0]), format_version=FORMAT_VERSION)
+  validate_arrays(arrays, env, where=path)
+  meta["checksum"] = checksum(arrays)
+  return arrays, meta
+
+
+def read_exploration_file(path: str | os.PathLike,
+                          env: str | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+  """Reads and validates a dataset; returns ``(arrays, metadata)`` as numpy.
+
+  ``path`` is a ``.npz`` or an HDF5 file written by :func:`save_exploration`, a D4RL-style HDF5
+  file or a Minari dataset directory (:mod:`lazyrl.datasets.offline`; for these two ``env``
+  must be given). Raises :class:`ExplorationError` (one line) when the file is missing, truncated,
+  not a dataset, fails its checksum, was made for another env or observation layout than ``env``,
+  or its arrays do not fit the env (shapes, non-finite values, no rows).
+  """
+  path = os.fspath(path)
+  if not os.path.exists(path):
+    raise ExplorationError(f"exploration file {path!r} does not exist")
+  if os.path.isdir(path):
+    arrays, facts = offline.read_minari(path)
+    return _foreign_metadata(path, env, arrays, facts)
+  if offline.is_hdf5_file(path):
+    arrays, meta, facts = offline.read_hdf5(path)
+    if meta is None:
+      return _foreign_metadata(path, env, arrays, facts)
+  elif offline.has_hdf5_suffix(path):
+    raise ExplorationError(f"{path}: not an HDF5 file (no HDF5 signature: truncated or another format)")
+  else:
+    arrays, meta = _read_npz(path)
   missing = [k for k in KEYS if k not in arrays]
   if missing:
     raise ExplorationError(f"{path}: missing arrays {missing}")

@@ -1,4 +1,4 @@
-"""The LAMPS disadvantage actor loss (paper Alg. "Deep LAMPS"; spec §1.4 ``adv_update_parameters``).
+"""The LAMPS disadvantage actor loss (paper Alg. "Deep LAMPS"; docs/algorithm.md §1.4 ``adv_update_parameters``).
 
 ``L_π = mean_{(s_e, a_e)} [ α·log π(ã|s_e) + ( min Q̄(s_e, a_e) − min Q(s_e, ã) ) ]``, ``ã ~ π(s_e)``
 reparameterised, the baseline ``min Q̄(s_e, a_e)`` from the **target** critic with the stored action
@@ -23,9 +23,8 @@ def make_disadvantage_actor_loss(config, networks) -> Callable:
 
   def actor_loss(actor_params, critic_params, target_critic_params, alpha, batch, key):
     action, logp = networks.sample(actor_params, batch["obs"], key)
-    q_pi = jnp.min(networks.q_values(critic_params, batch["obs"], action), axis=-1)
-    baseline = jax.lax.stop_gradient(
-        jnp.min(networks.q_values(target_critic_params, batch["obs"], batch["action"]), axis=-1))
+    q_pi = networks.min_q(critic_params, batch["obs"], action)
+    baseline = jax.lax.stop_gradient(networks.min_q(target_critic_params, batch["obs"], batch["action"]))
     return jnp.mean(alpha * logp + (baseline - q_pi)), logp
 
   return actor_loss

@@ -1,4 +1,4 @@
-"""Gaussian MLP ensemble of mbrl-lib (spec §1.3): parameters, forward pass, losses, sampling.
+"""Gaussian MLP ensemble of mbrl-lib (docs/algorithm.md §1.3): parameters, forward pass, losses, sampling.
 
 The ensemble is a list of layers whose weights carry a leading member axis, ``W: (E, in, out)``,
 so a forward pass is one batched matmul per layer for all members (no vmap of small matmuls).
@@ -56,7 +56,7 @@ def init_params(key: jax.Array, ensemble_size: int, in_size: int, out_size: int,
 
 
 def bound_logvar(raw: jax.Array, min_logvar: float, max_logvar: float) -> jax.Array:
-  """ℓ = max − softplus(max − ℓ_raw); ℓ = min + softplus(ℓ − min) (spec §1.3)."""
+  """ℓ = max − softplus(max − ℓ_raw); ℓ = min + softplus(ℓ − min) (docs/algorithm.md §1.3)."""
   lv = max_logvar - jax.nn.softplus(max_logvar - raw)
   return min_logvar + jax.nn.softplus(lv - min_logvar)
 
@@ -81,7 +81,7 @@ def forward(params: Params, x: jax.Array, min_logvar: float, max_logvar: float
 
 def nll_loss(params: Params, x: jax.Array, y: jax.Array, mask: jax.Array,
              min_logvar: float, max_logvar: float) -> jax.Array:
-  """Gaussian NLL of mbrl-lib ``GaussianMLP._nll_loss`` (spec §1.3), summed over members.
+  """Gaussian NLL of mbrl-lib ``GaussianMLP._nll_loss`` (docs/algorithm.md §1.3), summed over members.
 
   ``Σ_e mean_{rows, dims}[(μ_e − y)²·exp(−ℓ_e) + ℓ_e] + 0.01·(Σ max_lv − Σ min_lv)``; the mean
   runs over rows where ``mask`` (padding rows of a last, short minibatch are excluded).
@@ -114,7 +114,7 @@ def take_members(params: Params, members: jax.Array) -> Params:
 def sample_next(params: Params, normalizer: Normalizer, elites: jax.Array, obs: jax.Array,
                 action: jax.Array, key: jax.Array, min_logvar: float, max_logvar: float
                 ) -> tuple[jax.Array, jax.Array]:
-  """mbrl-lib ``ModelEnv.step(sample=True)`` with ``random_model`` propagation (spec §1.3).
+  """mbrl-lib ``ModelEnv.step(sample=True)`` with ``random_model`` propagation (docs/algorithm.md §1.3).
 
   The batch is randomly permuted and split evenly among the elites; each elite predicts its share,
   and the output is ``μ + exp(ℓ/2)·ε`` for every dim, reward included.
@@ -126,11 +126,16 @@ def sample_next(params: Params, normalizer: Normalizer, elites: jax.Array, obs: 
   k = elites.shape[0]
   perm_key, noise_key = jax.random.split(key)
   perm = jax.random.permutation(perm_key, b)
-  x = normalizer(jnp.concatenate([obs, action], axis=-1))[perm].reshape(k, b // k, -1)
+  x = normalizer(inputs(obs, action))[perm].reshape(k, b // k, -1)
   mean, logvar = forward(take_members(params, elites), x, min_logvar, max_logvar)
   draw = mean + jnp.exp(0.5 * logvar) * jax.random.normal(noise_key, mean.shape, mean.dtype)
   draw = jnp.zeros((b, draw.shape[-1]), draw.dtype).at[perm].set(draw.reshape(b, -1))
   return obs + draw[:, :-1], draw[:, -1]
+
+
+def inputs(obs: jax.Array, action: jax.Array) -> jax.Array:
+  """Model inputs ``[obs, action]`` (before the normalizer)."""
+  return jnp.concatenate([obs, action], axis=-1)
 
 
 def targets(obs: jax.Array, next_obs: jax.Array, reward: jax.Array) -> jax.Array:

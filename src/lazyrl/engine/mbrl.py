@@ -1,24 +1,27 @@
-"""One training epoch of LAMPS and its baselines as a pure function (spec §1.5, §1.6).
+"""One training epoch of LAMPS and its baselines as a pure function (docs/algorithm.md §1.5, §1.6).
 
 ``lamps_step(config, state) -> (state, metrics)`` runs ``epoch_length`` real steps and everything
-spec §1.5 does in them, then evaluates. ``config`` is static (hashable); ``state`` is the whole
+docs/algorithm.md §1.5 does in them, then evaluates. ``config`` is static (hashable); ``state`` is the whole
 training state of one seed, so ``jax.vmap(lamps_step, in_axes=(None, 0))`` trains a batch of seeds
 in one program. MBPO, MBPO-SysID and MBPO-SysID (2x) are configurations of the same code:
 
 ==================  ===============================  ===========================  ==============
 algo                rollout start states             actor update                 ν used for
 ==================  ===============================  ===========================  ==============
-lamps               model-training buffer (½ν+½D)    disadvantage loss on         model data,
+lamps               model-training data (½ν+½D)      disadvantage loss on         model data,
                                                      ``actor_state_source``       rollout starts
 mbpo-sysid(-2x)     learner's real states only       standard SAC on model data   model data
-mbpo                model-training buffer (real)     standard SAC on model data   nothing
+mbpo                model-training data (real)       standard SAC on model data   nothing
 ==================  ===============================  ===========================  ==============
 
-Per real step (spec §1.5): act with the mean action, store the transition in the model-training
-and policy buffers, add one ν sample to the model-training buffer, fit the model and roll out
+Three buffers (:class:`TrainingState`): ``model_data`` (the model's training data D),
+``real_data`` (the learner's own real transitions) and ``rollouts`` (model rollouts, SAC's
+training data). Per real step (docs/algorithm.md §1.5): act with the mean action, store the transition in
+``model_data`` and ``real_data``, add one ν sample to ``model_data``, fit the model and roll out
 every ``train_interval`` steps, then ``num_sac_updates_per_step`` SAC updates. There is no Python
 loop over steps or updates: the epoch is one ``lax.scan``; fits and update blocks run under
-:func:`lazyrl.util.jax_utils.maybe`.
+:func:`lazyrl.util.jax_utils.maybe`. NaN / inf are watched with :func:`lazyrl.engine.numerics.check`
+after each fit and at the epoch's end.
 
 Beyond the paper: every epoch ends with the PDAM diagnostics (``pdam_*`` metrics, paper Lemma
 4.1; :mod:`lazyrl.engine.pdam`, switch ``pdam_diagnostics``), and ``lamps-mm``
@@ -27,27 +30,24 @@ Beyond the paper: every epoch ends with the PDAM diagnostics (``pdam_*`` metrics
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from lazyrl.engine import sac
-from lazyrl.engine.networks import Networks
-from lazyrl.engine import mm, pdam
-from lazyrl.config import NONFINITE_QUANTITIES
-from lazyrl.engine import replay
 from lazyrl.datasets.format import Exploration
+from lazyrl.engine import mm, model_fit, numerics, pdam, replay, rollouts, sac
+from lazyrl.engine.networks import Networks
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
-from lazyrl.util.jax_utils import all_finite, at_config_precision, maybe, strong
-from lazyrl.engine import model_fit, rollouts
+from lazyrl.util.jax_utils import at_config_precision, maybe, strong, tree_where
 
 Metrics = dict[str, jax.Array]
 
 SAC_METRICS = ("critic_loss", "actor_loss", "alpha_loss", "entropy", "batch_reward")
 MODEL_METRICS = ("model_loss", "model_val_score", "model_best_val_score", "model_train_epochs")
+MODEL_WORK = ("model_fits", "model_epochs", "model_minibatches")
 
 # Incremented each time lamps_step is traced (tests check one trace per config).
 TRACE_COUNT = {"lamps_step": 0}
@@ -60,9 +60,9 @@ class TrainingState:
   key: jax.Array
   sac: sac.SACState
   model: model_fit.ModelState
-  replay: replay.Ring        # model-training data D (½ on-policy, ½ ν for LAMPS / SysID)
-  policy: replay.Ring        # the learner's own real transitions
-  sac_buffer: replay.Ring    # model rollouts (SAC's training data)
+  model_data: replay.Ring    # the model's training data D (½ on-policy, ½ ν for LAMPS / SysID)
+  real_data: replay.Ring     # the learner's own real transitions
+  rollouts: replay.Ring      # model rollouts (SAC's training data)
   nu: dict[str, jax.Array]   # exploration data ν (fixed; empty for MBPO)
   env_state: Any             # brax State of the real env
   episode_step: jax.Array    # steps into the current real episode
@@ -70,14 +70,24 @@ class TrainingState:
   env_steps: jax.Array       # real steps so far (not counting initial exploration)
   epoch: jax.Array
   model_metrics: Metrics     # metrics of the last model fit
-  finite: jax.Array          # False once a NaN / inf was seen (see ``check_finite``)
+  finite: jax.Array          # False once a NaN / inf was seen (``check_finite``; lazyrl.engine.numerics)
   faults: jax.Array          # int32: bit i once NONFINITE_QUANTITIES[i] was NaN / inf; bit 8+i: first seen
   mm_values: Any = None      # LAMPS-MM: mm.ValueRing of the last K value functions (else None)
 
 
+class Components(NamedTuple):
+  """What a config builds once: :func:`components`."""
+
+  spec: registry.EnvSpec     # sizes, model termination function, whether it reports success
+  env: Any                   # the real (Brax) env
+  networks: Networks         # SAC's actor and critic
+  update: Callable           # one SAC update, ``sac.make_update``
+  advantage: bool            # the update's actor loss is LAMPS's disadvantage loss
+
+
 @functools.lru_cache(maxsize=None)
-def components(config):
-  """Env, networks and update functions of a config (built once per config)."""
+def components(config) -> Components:
+  """Env, networks and update function of a config (built once per config)."""
   spec = registry.get_env_spec(config.env)
   with jax.ensure_compile_time_eval():  # the env's arrays are constants, even when first built in a trace
     env = registry.make_env(config.env, config.backend, config.mjx_solver)
@@ -85,66 +95,30 @@ def components(config):
                       config.deterministic_policy)
   advantage = config.is_lamps and config.policy_exp_ratio <= 1.0
   update = sac.make_update(config, networks, advantage=advantage)
-  return spec, env, networks, update, advantage
-
-
-# ---- numerical faults (check_finite) ----------------------------------------------------------
-
-def _bit(quantity: str, ok: jax.Array) -> jax.Array:
-  """The bit of ``quantity`` (an entry of NONFINITE_QUANTITIES) unless ``ok``, else 0."""
-  return jnp.where(ok, 0, 1 << NONFINITE_QUANTITIES.index(quantity)).astype(jnp.int32)
-
-
-def _record(faults: jax.Array, bits: jax.Array) -> jax.Array:
-  """``faults`` with ``bits`` added (low byte: every quantity seen so far); the bits of the first
-  check that found any are also kept, shifted by 8, so a cascade's origin stays known."""
-  first = jnp.where((faults & 0xFF) == 0, bits, 0)
-  return faults | bits | (first << 8)
-
-
-def fault_names(mask: int, first: bool = False) -> list[str]:
-  """The quantities set in a ``nonfinite`` metric value (``first``: those found first)."""
-  bits = int(mask) >> 8 if first else int(mask)
-  return [q for i, q in enumerate(NONFINITE_QUANTITIES) if bits & (1 << i)]
-
-
-def _inject(config, epoch: jax.Array, quantity: str, tree):
-  """Testing aid: NaN in every float leaf of ``tree`` at ``config.inject_nonfinite_epoch``.
-
-  Only where ``quantity`` is ``config.inject_nonfinite_quantity``; with the default epoch -1 this
-  returns ``tree`` unchanged and adds nothing to the compiled program.
-  """
-  if config.inject_nonfinite_epoch < 0 or config.inject_nonfinite_quantity != quantity:
-    return tree
-  hit = epoch == config.inject_nonfinite_epoch
-  return jax.tree.map(lambda v: jnp.where(hit, jnp.nan, v) if jnp.issubdtype(v.dtype, jnp.inexact) else v,
-                      tree)
+  return Components(spec=spec, env=env, networks=networks, update=update, advantage=advantage)
 
 
 # ---- the real environment -----------------------------------------------------------------------
 
 def reset_env(config, key: jax.Array):
-  _, env, *_ = components(config)
-  return strong(env.reset(key))
+  return strong(components(config).env.reset(key))
 
 
 def env_step(config, env_state, episode_step: jax.Array, needs_reset: jax.Array, act, key: jax.Array):
   """One real step; the env is first reset if the previous step ended an episode.
 
   ``act(obs) -> action`` is called on the (possibly fresh) observation. An episode ends on true
-  termination or at the time limit; the reset happens at the start of the next step (spec §1.5
+  termination or at the time limit; the reset happens at the start of the next step (docs/algorithm.md §1.5
   step 1), so a stored transition always holds the true next observation and ``done`` = true
-  termination only (truncation is not termination; spec §1.1). Keeping the env's only reset here
+  termination only (truncation is not termination; docs/algorithm.md §1.1). Keeping the env's only reset here
   (the epoch start just sets ``needs_reset``) keeps one copy of the MJX reset in the compiled epoch.
 
   Returns ``(env_state, episode_step, needs_reset, transition)``.
   """
-  _, env, *_ = components(config)
-  fresh = reset_env(config, key)
-  env_state = jax.tree.map(lambda r, s: jnp.where(needs_reset, r, s), fresh, env_state)
+  env_state = tree_where(needs_reset, reset_env(config, key), env_state)
   episode_step = jnp.where(needs_reset, 0, episode_step)
   action = act(env_state.obs)
-  nxt = strong(env.step(env_state, action))
+  nxt = strong(components(config).env.step(env_state, action))
   terminated = nxt.done > 0.5
   truncated = episode_step + 1 >= config.episode_length
   transition = dict(obs=env_state.obs, action=action, reward=nxt.reward, next_obs=nxt.obs,
@@ -180,44 +154,44 @@ def _nu_arrays(config, spec, exploration: Exploration | None) -> dict[str, jax.A
 
 @at_config_precision
 def init(config, key: jax.Array, exploration: Exploration | None = None) -> TrainingState:
-  """The training state of one seed after spec §1.5 setup (steps 1-5).
+  """The training state of one seed after docs/algorithm.md §1.5 setup (steps 1-5).
 
   Builds networks, optimizers and buffers, runs ``initial_exploration_steps`` real steps with the
-  untrained learner's sampled actions (into the model-training and policy buffers), then copies
-  the first ``exploration_to_model_buffer`` rows of ν into the model-training buffer. Jittable and
-  vmappable over ``key``.
+  untrained learner's sampled actions (into ``model_data`` and ``real_data``), then copies the
+  first ``exploration_to_model_buffer`` rows of ν into ``model_data``. Jittable and vmappable
+  over ``key``.
   """
-  spec, _, networks, _, _ = components(config)
-  nu = _nu_arrays(config, spec, exploration)
+  c = components(config)
+  nu = _nu_arrays(config, c.spec, exploration)
   k_sac, k_model, k_env, k_explore, k_next = jax.random.split(key, 5)
-  tspec = replay.transition_spec(spec.observation_size, spec.action_size)
-  sac_state = sac.init_sac(config, networks, k_sac)
-  model = model_fit.init_model(config, k_model, spec.observation_size, spec.action_size)
-  replay_buf = replay.init(config.replay_capacity, tspec)
-  policy_buf = replay.init(config.num_steps, tspec)
-  sac_buf = replay.init(config.max_sac_buffer_capacity, tspec,
-                        capacity=config.sac_buffer_capacity(config.rollout_length(0)))
+  tspec = replay.transition_spec(c.spec.observation_size, c.spec.action_size)
+  sac_state = sac.init_sac(config, c.networks, k_sac)
+  model = model_fit.init_model(config, k_model, c.spec.observation_size, c.spec.action_size)
+  model_data = replay.init(config.replay_capacity, tspec)
+  real_data = replay.init(config.num_steps, tspec)
+  rollout_data = replay.init(config.max_sac_buffer_capacity, tspec,
+                             capacity=config.sac_buffer_capacity(config.rollout_length(0)))
   # A placeholder of the env state's structure: the first env_step resets it (one MJX reset in
   # the compiled init instead of two).
   env_state = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype),
                            jax.eval_shape(functools.partial(reset_env, config), k_env))
 
   def explore(carry, key):
-    env_state, t, reset, rb, pb = carry
+    env_state, t, reset, model_data, real_data = carry
     k_act, k_reset = jax.random.split(key)
-    act = lambda obs: networks.sample(sac_state.actor_params, obs[None], k_act)[0][0]
+    act = lambda obs: c.networks.sample(sac_state.actor_params, obs[None], k_act)[0][0]
     env_state, t, reset, tr = env_step(config, env_state, t, reset, act, k_reset)
-    return (env_state, t, reset, replay.add(rb, tr), replay.add(pb, tr)), None
+    return (env_state, t, reset, replay.add(model_data, tr), replay.add(real_data, tr)), None
 
   if config.initial_exploration_steps:
-    (env_state, _, _, replay_buf, policy_buf), _ = jax.lax.scan(
-        explore, (env_state, jnp.int32(0), jnp.bool_(True), replay_buf, policy_buf),
+    (env_state, _, _, model_data, real_data), _ = jax.lax.scan(
+        explore, (env_state, jnp.int32(0), jnp.bool_(True), model_data, real_data),
         jax.random.split(k_explore, config.initial_exploration_steps))
   else:
     env_state = reset_env(config, k_env)
   if config.uses_exploration and config.exploration_to_model_buffer:
     m = config.exploration_to_model_buffer
-    replay_buf = replay.add_batch(replay_buf, {k: v[:m] for k, v in nu.items()})
+    model_data = replay.add_batch(model_data, {k: v[:m] for k, v in nu.items()})
   model_metrics = {k: jnp.float32(0) for k in MODEL_METRICS}
   if config.uses_mm_loss:
     model_metrics["model_extra_loss"] = jnp.float32(0)
@@ -225,101 +199,93 @@ def init(config, key: jax.Array, exploration: Exploration | None = None) -> Trai
   if config.is_mm:
     mm_values = mm.init_ring(config.mm_num_values, sac_state.actor_params, sac_state.critic_params)
   return TrainingState(
-      key=k_next, sac=sac_state, model=model, replay=replay_buf, policy=policy_buf, sac_buffer=sac_buf,
-      nu=nu, env_state=env_state, episode_step=jnp.int32(0), needs_reset=jnp.bool_(True),
-      env_steps=jnp.int32(0),
-      epoch=jnp.int32(0), model_metrics=model_metrics,
-      finite=jnp.bool_(True), faults=jnp.int32(0), mm_values=mm_values)
+      key=k_next, sac=sac_state, model=model, model_data=model_data, real_data=real_data,
+      rollouts=rollout_data, nu=nu, env_state=env_state, episode_step=jnp.int32(0),
+      needs_reset=jnp.bool_(True), env_steps=jnp.int32(0), epoch=jnp.int32(0),
+      model_metrics=model_metrics, finite=jnp.bool_(True), faults=jnp.int32(0), mm_values=mm_values)
 
 
 # ---- pieces of one real step ----------------------------------------------------------------
 
 def _real_step(config, state: TrainingState) -> TrainingState:
-  """Steps 2-3: mean-action real step into D and the policy buffer; one ν sample into D."""
-  _, _, networks, _, _ = components(config)
+  """Steps 2-3: a mean-action real step into D and the real data; one ν sample into D."""
+  networks = components(config).networks
   key, k_reset, k_nu = jax.random.split(state.key, 3)
   act = lambda obs: networks.mean_action(state.sac.actor_params, obs[None])[0]
   env_state, t, reset, tr = env_step(config, state.env_state, state.episode_step, state.needs_reset,
                                      act, k_reset)
-  replay_buf = replay.add(state.replay, tr)
+  model_data = replay.add(state.model_data, tr)
   if config.uses_exploration:
     j = jax.random.randint(k_nu, (), 0, config.nu_size)
-    replay_buf = replay.add(replay_buf, {k: v[j] for k, v in state.nu.items()})
+    model_data = replay.add(model_data, {k: v[j] for k, v in state.nu.items()})
   return state.replace(key=key, env_state=env_state, episode_step=t, needs_reset=reset,
-                       replay=replay_buf, policy=replay.add(state.policy, tr))
+                       model_data=model_data, real_data=replay.add(state.real_data, tr))
 
 
-def _sample_nu(state: TrainingState, key: jax.Array, n: int) -> dict[str, jax.Array]:
-  idx = jax.random.randint(key, (n,), 0, state.nu["obs"].shape[0])
-  return {k: v[idx] for k, v in state.nu.items()}
+def _rollout_starts(config, state: TrainingState, k_coin: jax.Array, k_start: jax.Array,
+                    k_nu: jax.Array) -> jax.Array:
+  """The start states of a fit's branched rollouts (docs/algorithm.md §1.5 step 4c): the learner's real states
+  for MBPO-SysID, else states of D, for LAMPS all from ν with probability ``model_exp_ratio``."""
+  n = config.rollout_batch_size
+  if config.is_sysid:
+    return replay.sample(state.real_data, k_start, n)["obs"]
+  start = replay.sample(state.model_data, k_start, n)["obs"]
+  if config.is_lamps and config.model_exp_ratio > 0:
+    use_nu = jax.random.uniform(k_coin) < config.model_exp_ratio
+    start = jnp.where(use_nu, replay.sample_rows(state.nu, k_nu, n)["obs"], start)
+  return start
 
 
 def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
-  """Step 4: fit the ensemble on D, then branched rollouts into the SAC buffer."""
-  spec, _, networks, _, _ = components(config)
+  """Step 4: fit the ensemble on D, then branched rollouts into the rollout buffer."""
+  c = components(config)
   key, k_fit, k_coin, k_start, k_nu, k_roll = jax.random.split(state.key, 6)
   extra = None
   if config.uses_mm_loss:  # LAMPS-MM: value-moment loss over the ring of past value functions
-    extra = mm.make_value_moment_loss(config, networks, spec.termination, state.mm_values, state.replay,
-                                      jax.random.fold_in(k_fit, 1))  # the fit's own stream is k_fit's
-  model, fit_metrics = model_fit.fit(config, state.model, state.replay, k_fit, extra_loss=extra)
-  model = model.replace(params=_inject(config, state.epoch, "model_params", model.params))
-  fit_metrics = _inject(config, state.epoch, "model_loss", fit_metrics)
-  n = config.rollout_batch_size
-  if config.is_sysid:
-    start = replay.sample(state.policy, k_start, n)["obs"]
-  else:
-    start = replay.sample(state.replay, k_start, n)["obs"]
-    if config.is_lamps and config.model_exp_ratio > 0:
-      use_nu = jax.random.uniform(k_coin) < config.model_exp_ratio
-      start = jnp.where(use_nu, _sample_nu(state, k_nu, n)["obs"], start)
-  start = _inject(config, state.epoch, "model_predictions", start)  # NaN inputs: NaN predictions
-  sample = functools.partial(networks.sample, state.sac.actor_params)
-  length = rollouts.rollout_length(config, state.epoch)
-  out = rollouts.branched_rollout(config, model, sample, spec.termination, start, length,
-                                  state.sac_buffer, k_roll, with_finite=config.check_finite)
-  faults = state.faults
-  if config.check_finite:
-    sac_buf, predictions_ok = out
-    faults = _record(faults, _bit("model_loss", all_finite(fit_metrics))
-                     | _bit("model_params", all_finite(model.params))
-                     | _bit("model_predictions", predictions_ok))
-  else:
-    sac_buf = out
-  return state.replace(key=key, model=model, sac_buffer=sac_buf, model_metrics=fit_metrics,
-                       finite=faults == 0, faults=faults)
+    extra = mm.make_value_moment_loss(config, c.networks, c.spec.termination, state.mm_values,
+                                      state.model_data, jax.random.fold_in(k_fit, 1))  # the fit's own stream is k_fit's
+  model, fit_metrics = model_fit.fit(config, state.model, state.model_data, k_fit, extra_loss=extra)
+  start = _rollout_starts(config, state, k_coin, k_start, k_nu)
+  # The testing aid's NaN model or start states (numerics.inject; identity by default) reach the
+  # rollouts as real ones would: NaN inputs, NaN predictions.
+  model = model.replace(params=numerics.inject(config, state, "model_params", model.params))
+  start = numerics.inject(config, state, "model_predictions", start)
+  sample = functools.partial(c.networks.sample, state.sac.actor_params)
+  out = rollouts.branched_rollout(config, model, sample, c.spec.termination, start,
+                                  rollouts.rollout_length(config, state.epoch), state.rollouts, k_roll,
+                                  with_finite=config.check_finite)
+  rollout_data, predictions_ok = out if config.check_finite else (out, jnp.bool_(True))
+  state, checked = numerics.check(config, state, model_loss=fit_metrics, model_params=model.params,
+                                  model_predictions=predictions_ok)
+  return state.replace(key=key, model=model, rollouts=rollout_data, model_metrics=checked["model_loss"])
 
 
 def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Transition, replay.Transition, jax.Array]:
-  """One SAC update's data (spec §1.4-1.5): the critic's batch (model rollouts, or real data with
+  """One SAC update's data (docs/algorithm.md §1.4-1.5): the critic's batch (model rollouts, or D with
   probability ``real_data_ratio``), the actor's batch (the same, or for LAMPS's disadvantage loss
   the ``actor_state_source`` states) and the update's own key. ``benchmarks/floor.py`` times it."""
-  _, _, _, _, advantage = components(config)
   bsz = config.sac_batch_size
   k_model, k_real, k_use, k_actor, k_coin, k_nu, k_up = jax.random.split(key, 7)
-  batch = replay.sample(state.sac_buffer, k_model, bsz)
+  batch = replay.sample(state.rollouts, k_model, bsz)
   if config.real_data_ratio > 0:
-    real = replay.sample(state.replay, k_real, bsz)
     use_real = jax.random.uniform(k_use) < config.real_data_ratio
-    batch = jax.tree.map(lambda r, m: jnp.where(use_real, r, m), real, batch)
+    batch = tree_where(use_real, replay.sample(state.model_data, k_real, bsz), batch)
   actor_batch = batch
-  if advantage:
+  if components(config).advantage:
     source = config.actor_state_source
     if source == "exploration":
-      actor_batch = _sample_nu(state, k_nu, bsz)
+      actor_batch = replay.sample_rows(state.nu, k_nu, bsz)
     else:
-      actor_batch = replay.sample(state.policy, k_actor, bsz)
+      actor_batch = replay.sample(state.real_data, k_actor, bsz)
       if source == "mixture" and config.policy_exp_ratio > 0:
         use_nu = jax.random.uniform(k_coin) < config.policy_exp_ratio
-        actor_batch = jax.tree.map(lambda a, b: jnp.where(use_nu, a, b),
-                                   _sample_nu(state, k_nu, bsz), actor_batch)
+        actor_batch = tree_where(use_nu, replay.sample_rows(state.nu, k_nu, bsz), actor_batch)
   return batch, actor_batch, k_up
 
 
 def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingState, Metrics]:
-  """Step 5: ``num_sac_updates_per_step`` updates (standard or disadvantage, spec §1.4)."""
-  _, _, _, update, _ = components(config)
-  bsz = config.sac_batch_size
+  """Step 5: ``num_sac_updates_per_step`` updates (standard or disadvantage, docs/algorithm.md §1.4)."""
+  update = components(config).update
 
   def one(carry, key):
     s, acc = carry
@@ -334,7 +300,8 @@ def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingSt
     (s, acc), _ = jax.lax.scan(one, (s, acc), jax.random.split(sub, config.num_sac_updates_per_step))
     return s, acc, key
 
-  ready = (state.sac_buffer.size >= bsz) & ((state.env_steps + 1) % config.sac_updates_every_steps == 0)
+  ready = ((state.rollouts.size >= config.sac_batch_size)
+           & ((state.env_steps + 1) % config.sac_updates_every_steps == 0))
   s, acc, key = maybe(ready, block, (state.sac, acc, state.key))
   return state.replace(sac=s, key=key), acc
 
@@ -342,23 +309,20 @@ def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingSt
 # ---- the epoch ----------------------------------------------------------------------------------
 
 def _begin_epoch(config, state: TrainingState) -> TrainingState:
-  """Epoch start: size the SAC buffer for this epoch's rollout length; reset the real env."""
-  length = rollouts.rollout_length(config, state.epoch)
-  cap = (length * config.rollout_batch_size * config.trains_per_epoch
-         * config.num_epochs_to_retain_sac_buffer).astype(jnp.int32)
+  """Epoch start: size the rollout buffer for this epoch's rollout length; reset the real env."""
+  capacity = config.sac_buffer_capacity(rollouts.rollout_length(config, state.epoch))
   lo_len, hi_len = config.rollout_schedule[2:]
   # resize() is scalar-only unless the capacity can shrink (a decreasing schedule): no maybe(), whose
   # batched predicate would make vmap select over (copy) the whole buffer.
-  sac_buf = replay.resize(state.sac_buffer, cap, can_shrink=hi_len < lo_len)
-  return state.replace(sac_buffer=sac_buf, needs_reset=jnp.bool_(True))
+  rollout_data = replay.resize(state.rollouts, capacity, can_shrink=hi_len < lo_len)
+  return state.replace(rollouts=rollout_data, needs_reset=jnp.bool_(True))
 
 
 def _count_model_work(config, work: Metrics, fitted: jax.Array, state: TrainingState) -> Metrics:
   """Counts a fit, its model epochs and minibatch steps (what ``benchmarks/floor.py`` counts)."""
-  n = state.replay.size
-  n_train = n - jnp.floor(n.astype(jnp.float32) * config.validation_ratio).astype(jnp.int32)
+  n_train, _, _ = model_fit.holdout_split(config, state.model_data.size)
   epochs = jnp.where(fitted, state.model_metrics["model_train_epochs"], 0.0)
-  batches = ((n_train + config.model_batch_size - 1) // config.model_batch_size).astype(jnp.float32)
+  batches = model_fit.num_minibatches(config, n_train).astype(jnp.float32)
   return {"model_fits": work["model_fits"] + fitted.astype(jnp.float32),
           "model_epochs": work["model_epochs"] + epochs,
           "model_minibatches": work["model_minibatches"] + epochs * batches}
@@ -366,22 +330,24 @@ def _count_model_work(config, work: Metrics, fitted: jax.Array, state: TrainingS
 
 @at_config_precision
 def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
-  """Exactly one training epoch of ``config.algo`` (spec §1.5 loop body), then evaluation.
+  """Exactly one training epoch (docs/algorithm.md §1.5 loop body), then evaluation: the epoch of every
+  algorithm (``lamps``, ``lamps-mm``, ``mbpo``, ``mbpo-sysid``, ``mbpo-sysid-2x``; the module
+  docstring says how they differ).
 
   Pure and jittable with ``config`` static; vmappable over ``state``. ``metrics`` holds scalars:
   ``eval_return`` (and ``success_rate`` where the env reports it), ``env_steps`` (as the paper's
   code logs it: x2 for MBPO-SysID), the last model fit's ``model_*``, the epoch's mean SAC
   ``critic_loss``, ``actor_loss``, ``alpha_loss``, ``entropy``, ``batch_reward``, the final
-  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` and ``nonfinite`` (0, or the bitmask of
-  the ``NONFINITE_QUANTITIES`` that held NaN / inf, and shifted by 8 those found first;
-  :func:`fault_names`); with
+  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` (rows of model rollouts),
+  the epoch's model work ``model_fits``, ``model_epochs``, ``model_minibatches``, and
+  ``nonfinite`` (0, or the bitmask of the ``NONFINITE_QUANTITIES`` that held NaN / inf, and
+  shifted by 8 those found first; :func:`lazyrl.engine.numerics.fault_names`); with
   ``pdam_diagnostics`` the ``pdam_*`` terms (:mod:`lazyrl.engine.pdam`), for LAMPS-MM
   ``model_extra_loss`` (the weighted value-moment loss of the last fit).
   """
   TRACE_COUNT["lamps_step"] += 1
-  spec = components(config)[0]
+  c = components(config)
   state = _begin_epoch(config, state)
-  acc0 = {k: jnp.float32(0) for k in SAC_METRICS} | {"alpha": state.sac.alpha, "updates": jnp.int32(0)}
 
   def step(carry, i):
     state, acc, work = carry
@@ -398,56 +364,54 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
     state, acc = _sac_updates(config, state, acc)
     return (state.replace(env_steps=state.env_steps + 1), acc, work), None
 
-  work0 = {"model_fits": jnp.float32(0), "model_epochs": jnp.float32(0), "model_minibatches": jnp.float32(0)}
+  acc0 = {k: jnp.float32(0) for k in SAC_METRICS} | {"alpha": state.sac.alpha, "updates": jnp.int32(0)}
+  work0 = {k: jnp.float32(0) for k in MODEL_WORK}
   (state, acc, work), _ = jax.lax.scan(step, (state, acc0, work0), jnp.arange(config.epoch_length))
-  extra_metrics = {}
+
+  diagnostics = {}
   if config.pdam_diagnostics:  # key folded off the state's key: the training stream is unchanged
-    extra_metrics = pdam.pdam_metrics(
-        config, components(config)[2], spec.termination, state.sac, state.model, state.nu, state.replay,
-        state.policy, jax.random.fold_in(state.key, pdam.KEY_TAG))
+    diagnostics = pdam.pdam_metrics(
+        config, c.networks, c.spec.termination, state.sac, state.model, state.nu, state.model_data,
+        state.real_data, jax.random.fold_in(state.key, pdam.KEY_TAG))
   if config.is_mm:
     state = state.replace(mm_values=mm.push(state.mm_values, state.epoch, state.sac.actor_params,
                                             state.sac.critic_params, state.sac.alpha))
   key, k_eval = jax.random.split(state.key)
   evaluation = evaluate(config, state, k_eval, config.num_eval_episodes)
+
   count = jnp.maximum(acc["updates"], 1).astype(jnp.float32)
-  metrics = {k: acc[k] / count for k in SAC_METRICS}
-  metrics = _inject(config, state.epoch, "sac_loss", metrics)
-  evaluation = dict(evaluation, eval_return=_inject(config, state.epoch, "eval_return", evaluation["eval_return"]))
-  state = state.replace(sac=state.sac.replace(
-      actor_params=_inject(config, state.epoch, "actor_params", state.sac.actor_params),
-      critic_params=_inject(config, state.epoch, "critic_params", state.sac.critic_params)))
-  faults = state.faults
-  if config.check_finite:
-    faults = _record(faults, _bit("sac_loss", all_finite(metrics) & jnp.isfinite(acc["alpha"]))
-                     | _bit("actor_params", all_finite(state.sac.actor_params))
-                     | _bit("critic_params", all_finite((state.sac.critic_params,
-                                                         state.sac.target_critic_params)))
-                     | _bit("eval_return", jnp.isfinite(evaluation["eval_return"])))
-  metrics.update(state.model_metrics)
-  metrics.update(extra_metrics)
-  metrics.update(
-      eval_return=evaluation["eval_return"],
-      env_steps=(state.env_steps * config.env_steps_multiplier).astype(jnp.float32),
-      epoch=state.epoch.astype(jnp.float32),
-      alpha=acc["alpha"], sac_updates=acc["updates"].astype(jnp.float32),
-      rollout_length=rollouts.rollout_length(config, state.epoch).astype(jnp.float32),
-      sac_buffer_size=state.sac_buffer.size.astype(jnp.float32),
-      **work,  # the epoch's model work: fits, model epochs, minibatch steps
-      nonfinite=faults.astype(jnp.float32))
-  if spec.reports_success:
+  sac_state = state.sac
+  state, checked = numerics.check(
+      config, state, sac_loss={k: acc[k] / count for k in SAC_METRICS} | {"alpha": acc["alpha"]},
+      actor_params=sac_state.actor_params,
+      critic_params=(sac_state.critic_params, sac_state.target_critic_params),
+      eval_return=evaluation["eval_return"])
+  critic_params, target_critic_params = checked["critic_params"]
+  state = state.replace(sac=sac_state.replace(
+      actor_params=checked["actor_params"], critic_params=critic_params,
+      target_critic_params=target_critic_params))
+
+  metrics = dict(checked["sac_loss"], **state.model_metrics, **diagnostics, **work,
+                 eval_return=checked["eval_return"],
+                 env_steps=(state.env_steps * config.env_steps_multiplier).astype(jnp.float32),
+                 epoch=state.epoch.astype(jnp.float32),
+                 sac_updates=acc["updates"].astype(jnp.float32),
+                 rollout_length=rollouts.rollout_length(config, state.epoch).astype(jnp.float32),
+                 sac_buffer_size=state.rollouts.size.astype(jnp.float32),
+                 nonfinite=state.faults.astype(jnp.float32))
+  if c.spec.reports_success:
     metrics["success_rate"] = evaluation["success_rate"]
-  return state.replace(key=key, epoch=state.epoch + 1, finite=faults == 0, faults=faults), metrics
+  return state.replace(key=key, epoch=state.epoch + 1), metrics
 
 
 def lamps_step_seeds(config, states: TrainingState) -> tuple[TrainingState, Metrics]:
   """``jax.vmap(lamps_step, in_axes=(None, 0))`` for seeds that share one clock (the runner's case).
 
   Every seed of a run is at the same epoch, so the epoch counter is taken from seed 0 and passed
-  unbatched: the rollout length and the SAC-buffer capacity become unbatched too, and the
+  unbatched: the rollout length and the rollout-buffer capacity become unbatched too, and the
   branched-rollout loop runs as a plain loop. (With a batched trip count, ``vmap`` turns a loop
   into a ``while`` that selects between the new and the old carry on every trip, i.e. copies the
-  whole SAC buffer.) Same numbers as the plain vmap; the states' layout is unchanged.
+  whole rollout buffer.) Same numbers as the plain vmap; the states' layout is unchanged.
   """
   def one(state, epoch):
     return lamps_step(config, state.replace(epoch=epoch))
@@ -457,19 +421,19 @@ def lamps_step_seeds(config, states: TrainingState) -> tuple[TrainingState, Metr
 
 @at_config_precision
 def evaluate(config, state: TrainingState, key: jax.Array, episodes: int) -> Metrics:
-  """Mean-action episodes in the real env (spec §1.5 step 6), vmapped over episodes.
+  """Mean-action episodes in the real env (docs/algorithm.md §1.5 step 6), vmapped over episodes.
 
   Returns ``eval_return`` (mean undiscounted return) and ``success_rate`` (fraction of episodes
   with return > 0).
   """
-  _, env, networks, _, _ = components(config)
+  c = components(config)
   actor_params = state.sac.actor_params
 
   def episode(k):
     def step(carry, _):
       s, alive, ret = carry
-      a = networks.mean_action(actor_params, s.obs[None])[0]
-      s = strong(env.step(s, a))
+      a = c.networks.mean_action(actor_params, s.obs[None])[0]
+      s = strong(c.env.step(s, a))
       ret = ret + jnp.where(alive, s.reward, 0.0)
       return (s, alive & (s.done < 0.5), ret), None
 

@@ -1,6 +1,6 @@
 """Deep LAMPS-MM (experimental): value moment matching for the Gaussian ensemble (paper Alg. 4).
 
-The paper leaves deep LAMPS-MM open (its code started one and never wired it in; spec Part 1.0).
+The paper leaves deep LAMPS-MM open (its code started one and never wired it in; docs/algorithm.md Part 1.0).
 Here ``algo="lamps-mm"`` is LAMPS whose model loss adds, to the Gaussian NLL of every member,
 
     mm_weight · Σ_e (1/|K|) Σ_{k∈K} mean_{(s,a,s')∈batch_e} | V_k(s') − E_{s''~M_e(s,a)} V_k(s'') |,

@@ -1,4 +1,4 @@
-"""Fitting the ensemble: holdout split, bootstrap, minibatch Adam, early stopping, elites (spec §1.3).
+"""Fitting the ensemble: holdout split, bootstrap, minibatch Adam, early stopping, elites (docs/algorithm.md §1.3).
 
 One call of :func:`fit` is mbrl-lib's ``train_model_and_save_model_and_data``: recompute the input
 normalizer over the whole buffer, shuffle, hold out ``validation_ratio`` of it, train every member
@@ -13,6 +13,7 @@ Validation scores, early stopping and elites always use the mean-prediction MSE.
 """
 from __future__ import annotations
 
+import functools
 from typing import Any, Callable, Optional
 
 import jax
@@ -20,8 +21,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from lazyrl.engine import replay
-from lazyrl.engine import ensemble
+from lazyrl.engine import ensemble, replay
+from lazyrl.util.jax_utils import tree_where
 
 
 @struct.dataclass
@@ -62,13 +63,18 @@ def validation_width(config, storage: int) -> int:
 
 
 def holdout_split(config, n: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-  """Spec §1.3's split of the first ``n`` shuffled rows: ``(n_train, v_start, v_count)``.
+  """The split of docs/algorithm.md §1.3 of the first ``n`` shuffled rows: ``(n_train, v_start, v_count)``.
 
   The last ``⌊n·validation_ratio⌋`` rows are the holdout; when it is empty, mbrl-lib scores on the
   training rows, so the validation rows are then ``[0, n_train)``."""
   n_val = jnp.floor(jnp.asarray(n).astype(jnp.float32) * config.validation_ratio).astype(jnp.int32)
   n_train = n - n_val
   return n_train, jnp.where(n_val > 0, n_train, 0), jnp.where(n_val > 0, n_val, n_train)
+
+
+def num_minibatches(config, n_train: jax.Array) -> jax.Array:
+  """Minibatches of one model epoch over ``n_train`` rows (the last one may be short)."""
+  return (n_train + config.model_batch_size - 1) // config.model_batch_size
 
 
 def holdout_score(params: ensemble.Params, x: jax.Array, y: jax.Array, count: jax.Array, chunk: int,
@@ -106,7 +112,7 @@ ExtraLoss = Callable[[ensemble.Params, jax.Array, jax.Array, jax.Array, jax.Arra
 
 
 def make_minibatch_step(config, extra_loss: Optional[ExtraLoss] = None):
-  """One minibatch of the fit (spec §1.3): the gradient of the Gaussian NLL (plus ``extra_loss``)
+  """One minibatch of the fit (docs/algorithm.md §1.3): the gradient of the Gaussian NLL (plus ``extra_loss``)
   over each member's own rows, then one Adam step (:func:`make_optimizer`).
 
   Returns ``step(params, opt_state, x, y, valid, rows, key) -> (params, opt_state, nll, extra)``:
@@ -145,7 +151,7 @@ def make_minibatch_step(config, extra_loss: Optional[ExtraLoss] = None):
 
 def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
         extra_loss: Optional[ExtraLoss] = None) -> tuple[ModelState, dict[str, jax.Array]]:
-  """Trains the ensemble on every row of ``data`` (spec §1.3). Returns the new state and metrics.
+  """Trains the ensemble on every row of ``data`` (docs/algorithm.md §1.3). Returns the new state and metrics.
 
   With ``extra_loss`` the minibatch loss is ``nll + extra_loss(...)``; its key is
   ``fold_in(epoch key, minibatch index)``, so the fit's own key stream is unchanged, and the
@@ -156,7 +162,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   storage = data.storage
   bsz = config.model_batch_size
   e = config.ensemble_size
-  x_all = jnp.concatenate([data.data["obs"], data.data["action"]], axis=-1)
+  x_all = ensemble.inputs(data.data["obs"], data.data["action"])
   y_all = ensemble.targets(data.data["obs"], data.data["next_obs"], data.data["reward"])
   normalizer = ensemble.fit_normalizer(x_all, replay.valid_mask(data))
   xn = normalizer(x_all)
@@ -172,7 +178,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   boot = order[jax.random.randint(k_boot, (e, storage), 0, jnp.maximum(n_train, 1))]
 
   step = make_minibatch_step(config, extra_loss)
-  num_batches = (n_train + bsz - 1) // bsz
+  num_batches = num_minibatches(config, n_train)
 
   def score(params):
     return holdout_score(params, x_val, y_val, v_count, config.model_score_chunk, lo, hi)
@@ -211,7 +217,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
     params, opt_state, losses = train_epoch(c["params"], c["opt_state"], sub)
     val = score(params)
     improved = jnp.any((c["best"] - val) / jnp.abs(c["best"]) > config.improvement_threshold)
-    pick = lambda new, old: jax.tree.map(lambda a, b: jnp.where(improved, a, b), new, old)
+    pick = functools.partial(tree_where, improved)
     return dict(key=key, params=params, opt_state=opt_state, epoch=c["epoch"] + 1,
                 best=jnp.where(improved, jnp.minimum(c["best"], val), c["best"]),
                 best_params=pick(params, c["best_params"]),
@@ -223,7 +229,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
       key=k_epochs, params=model.params, opt_state=model.opt_state, epoch=jnp.int32(0),
       best=init_score, best_params=model.params, has_snapshot=jnp.bool_(False),
       since_update=jnp.int32(0), loss=(jnp.float32(0),) * (1 if extra_loss is None else 2), val=init_score))
-  params = jax.tree.map(lambda a, b: jnp.where(c["has_snapshot"], a, b), c["best_params"], c["params"])
+  params = tree_where(c["has_snapshot"], c["best_params"], c["params"])
   elites = jnp.argsort(c["best"])[: config.num_elites].astype(jnp.int32)
   metrics = {"model_loss": c["loss"][0], "model_val_score": jnp.mean(c["val"]),
              "model_best_val_score": jnp.mean(c["best"]),

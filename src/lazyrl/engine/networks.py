@@ -1,4 +1,4 @@
-"""SAC networks of pytorch_sac_pranz24 as used by mbrl-lib (spec §1.4), in Flax.
+"""SAC networks of pytorch_sac_pranz24 as used by mbrl-lib (docs/algorithm.md §1.4), in Flax.
 
 All ``Dense`` layers use Xavier-uniform weights (gain 1) and zero biases. Brax's actions live in
 ``[-1, 1]``, so the action scale is 1 and the bias 0.
@@ -52,7 +52,7 @@ class GaussianPolicy(nn.Module):
 
 
 class DeterministicPolicy(nn.Module):
-  """Same trunk, one head; action = tanh(head) (spec §1.4, used for pointmaze)."""
+  """Same trunk, one head; action = tanh(head) (docs/algorithm.md §1.4, used for pointmaze)."""
 
   hidden_size: int
   action_size: int
@@ -97,7 +97,7 @@ class Networks:
     """Stochastic action and log π for a batch ``(B, obs)``.
 
     Deterministic policy: ``tanh(head)`` plus **one** noise vector N(0, 0.1²) clamped to ±0.25,
-    shared by the whole batch and not clipped to the action box; log π := 0 (spec §1.4).
+    shared by the whole batch and not clipped to the action box; log π := 0 (docs/algorithm.md §1.4).
     """
     if self.deterministic:
       a = jnp.tanh(self.actor.apply(actor_params, obs))
@@ -115,4 +115,9 @@ class Networks:
     return jnp.tanh(mean)
 
   def q_values(self, critic_params, obs: jax.Array, action: jax.Array) -> jax.Array:
+    """Both critics' Q(s, a): ``(..., 2)``."""
     return self.critic.apply(critic_params, obs, action)
+
+  def min_q(self, critic_params, obs: jax.Array, action: jax.Array) -> jax.Array:
+    """The twin critic's min Q(s, a): ``(...,)``."""
+    return jnp.min(self.q_values(critic_params, obs, action), axis=-1)

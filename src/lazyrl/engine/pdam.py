@@ -42,7 +42,7 @@ Diagnostics of deep training
 At the end of every epoch :func:`pdam_metrics` estimates, from ``pdam_batch_size`` rows each:
 
 * ``pdam_disadvantage``    = E_{(s,a)~ν}[Q(s, a) − V(s)],
-* ``pdam_gap_policy``      = E_{(s,a,s')~policy buffer}[V(s') − E_{s''~M̂(s,a)} V(s'')],
+* ``pdam_gap_policy``      = E_{(s,a,s')~learner's real data}[V(s') − E_{s''~M̂(s,a)} V(s'')],
 * ``pdam_gap_exploration`` = E_{(s,a,s')~ν}[E_{s''~M̂(s,a)} V(s'') − V(s')],
 
 in the reward signs above.
@@ -54,7 +54,7 @@ in the reward signs above.
 * E_{s''~M̂(s,a)} V(s''): the current ensemble's elites, as the rollouts use them (a uniformly
   chosen elite; all elites are averaged): one reparameterised draw s'' = s + μ + σ·ε per elite per
   row, terminal s'' (the env's model termination function) worth 0; terminal real s' worth 0.
-* ν = the exploration data; MBPO has none, so its ν batch comes from the model-training buffer
+* ν = the exploration data; MBPO has none, so its ν batch comes from the model's training data
   (the learner's own past real data) and its "exploration" terms mean that.
 
 Costs a few critic/actor passes over ``pdam_batch_size·(2 + num_elites)·pdam_action_samples``
@@ -156,7 +156,7 @@ def expected_value(v: Callable, next_obs: Array, termination: Optional[Callable]
 
 def min_q(networks, critic_params):
   """``q(obs, action) -> (B,)``: min of the twin critic."""
-  return lambda obs, action: jnp.min(networks.q_values(critic_params, obs, action), axis=-1)
+  return lambda obs, action: networks.min_q(critic_params, obs, action)
 
 
 def soft_value(networks, actor_params, critic_params, alpha, obs, key, num_actions: int):
@@ -170,27 +170,27 @@ def soft_value(networks, actor_params, critic_params, alpha, obs, key, num_actio
 
 def elite_next_obs(config, model, obs, action, key):
   """One reparameterised s'' per elite per row: ``(num_elites, B, obs)``."""
-  x = model.normalizer(jnp.concatenate([obs, action], axis=-1))
+  x = model.normalizer(ensemble.inputs(obs, action))
   mean, logvar = ensemble.forward(ensemble.take_members(model.params, model.elites), x,
                                   config.model_min_logvar, config.model_max_logvar)
   eps = jax.random.normal(key, mean[..., :-1].shape, mean.dtype)
   return gaussian_next_obs(obs, mean, logvar, eps)
 
 
-def pdam_metrics(config, networks, termination, sac_state, model, nu, real: replay.Ring,
-                 policy: replay.Ring, key: jax.Array) -> dict[str, jax.Array]:
+def pdam_metrics(config, networks, termination, sac_state, model, nu, model_data: replay.Ring,
+                 real_data: replay.Ring, key: jax.Array) -> dict[str, jax.Array]:
   """The three PDAM terms of the current critic, actor and ensemble (module docstring).
 
-  ``nu``: the exploration arrays (may be empty, then ``real`` — the model-training buffer — is
-  used); ``policy``: the learner's real transitions.
+  ``nu``: the exploration arrays (may be empty, then ``model_data`` — the model's training data —
+  is used); ``real_data``: the learner's real transitions (the "policy buffer").
   """
   n = config.pdam_batch_size
   k_nu, k_pol, k_q, k_pv, k_pm, k_pd, k_ev, k_em, k_ed = jax.random.split(key, 9)
   if nu["obs"].shape[0] > 0:
-    b = {k: v[jax.random.randint(k_nu, (n,), 0, nu["obs"].shape[0])] for k, v in nu.items()}
+    b = replay.sample_rows(nu, k_nu, n)
   else:
-    b = replay.sample(real, k_nu, n)
-  p = replay.sample(policy, k_pol, n)
+    b = replay.sample(model_data, k_nu, n)
+  p = replay.sample(real_data, k_pol, n)
 
   def v(k):  # V with its own action-noise key
     return lambda obs: soft_value(networks, sac_state.actor_params, sac_state.critic_params,

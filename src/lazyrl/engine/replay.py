@@ -1,7 +1,7 @@
-"""Fixed-shape FIFO ring buffers as pytrees (mbrl-lib's ``ReplayBuffer``, spec §1.5).
+"""Fixed-shape FIFO ring buffers as pytrees (mbrl-lib's ``ReplayBuffer``, docs/algorithm.md §1.5).
 
 A :class:`Ring` owns ``storage`` rows of every field but uses only its first ``capacity`` rows
-(``capacity`` is a traced value, so the model buffer can grow with the rollout length, spec §1.5
+(``capacity`` is a traced value, so the model buffer can grow with the rollout length, docs/algorithm.md §1.5
 "epoch start", without changing shapes). Rows ``[0, size)`` hold data; new rows go to ``ptr`` and
 wrap around at ``capacity``, overwriting the oldest. All functions are pure and vmappable.
 """
@@ -81,8 +81,14 @@ def sample(ring: Ring, key: jax.Array, n: int) -> Transition:
   return gather(ring, sample_indices(ring, key, n))
 
 
+def sample_rows(data: Mapping[str, jax.Array], key: jax.Array, n: int) -> Transition:
+  """``n`` rows of the fixed arrays ``data`` (e.g. ν), drawn uniformly with replacement."""
+  idx = jax.random.randint(key, (n,), 0, next(iter(data.values())).shape[0])
+  return {k: v[idx] for k, v in data.items()}
+
+
 def resize(ring: Ring, capacity: jax.Array, chunk: int = 4096, can_shrink: bool = True) -> Ring:
-  """Changes the logical capacity as mbrl-lib's ``maybe_replace_sac_buffer`` does (spec §1.5).
+  """Changes the logical capacity as mbrl-lib's ``maybe_replace_sac_buffer`` does (docs/algorithm.md §1.5).
 
   mbrl-lib makes a new buffer of the new capacity and ``add_batch``es the old buffer's rows in
   *physical* order ``[0, size)`` into it. Growing therefore leaves every row where it is and puts

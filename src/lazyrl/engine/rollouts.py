@@ -1,4 +1,4 @@
-"""Branched model rollouts (MBPO; spec §1.5 step 4c) and the rollout-length schedule (spec §1.2)."""
+"""Branched model rollouts (MBPO; docs/algorithm.md §1.5 step 4c) and the rollout-length schedule (docs/algorithm.md §1.2)."""
 from __future__ import annotations
 
 from typing import Callable
@@ -6,20 +6,15 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from lazyrl.engine import replay
-from lazyrl.engine import ensemble
+from lazyrl.config import rollout_length_at
+from lazyrl.engine import ensemble, replay
 from lazyrl.engine.model_fit import ModelState
 
 
 def rollout_length(config, epoch: jax.Array) -> jax.Array:
-  """``int(truncated_linear(min_epoch, max_epoch, min_len, max_len, epoch + 1))`` as int32.
-
-  Same integer arithmetic as :meth:`lazyrl.config.Config.rollout_length`, traced.
-  """
-  lo_e, hi_e, lo_l, hi_l = config.rollout_schedule
-  x = jnp.asarray(epoch, jnp.int32) + 1
-  grown = lo_l + (jnp.minimum(x - lo_e, hi_e - lo_e) * (hi_l - lo_l)) // (hi_e - lo_e)
-  return jnp.where(x <= lo_e, lo_l, grown).astype(jnp.int32)
+  """The rollout length of a traced epoch (int32): :func:`lazyrl.config.rollout_length_at` with
+  ``jax.numpy``, the formula :meth:`lazyrl.config.Config.rollout_length` uses on the host."""
+  return rollout_length_at(config.rollout_schedule, epoch, jnp)
 
 
 def branched_rollout(config, model: ModelState, policy_sample: Callable, termination: Callable,

@@ -1,4 +1,4 @@
-"""SAC of pytorch_sac_pranz24 (spec §1.4): state, loss factories and one update step.
+"""SAC of pytorch_sac_pranz24 (docs/algorithm.md §1.4): state, loss factories and one update step.
 
 The losses are built by small factory functions (as in ``brax/training/agents/sac/losses.py``):
 :func:`make_critic_loss`, :func:`make_actor_loss` (standard SAC), and the LAMPS disadvantage actor
@@ -53,7 +53,7 @@ def make_critic_loss(config, networks: Networks) -> Callable:
 
   def critic_loss(critic_params, actor_params, target_critic_params, alpha, batch, key):
     next_action, next_logp = networks.sample(actor_params, batch["next_obs"], key)
-    q_next = jnp.min(networks.q_values(target_critic_params, batch["next_obs"], next_action), axis=-1)
+    q_next = networks.min_q(target_critic_params, batch["next_obs"], next_action)
     mask = 1.0 - batch["done"].astype(jnp.float32)
     y = jax.lax.stop_gradient(batch["reward"] + mask * config.sac_gamma * (q_next - alpha * next_logp))
     q = networks.q_values(critic_params, batch["obs"], batch["action"])
@@ -63,11 +63,11 @@ def make_critic_loss(config, networks: Networks) -> Callable:
 
 
 def make_actor_loss(config, networks: Networks) -> Callable:
-  """Standard SAC actor loss ``mean(α log π(ã|s) − min Q(s, ã))``, ã reparameterised (spec §1.4 step 3)."""
+  """Standard SAC actor loss ``mean(α log π(ã|s) − min Q(s, ã))``, ã reparameterised (docs/algorithm.md §1.4 step 3)."""
 
   def actor_loss(actor_params, critic_params, target_critic_params, alpha, batch, key):
     action, logp = networks.sample(actor_params, batch["obs"], key)
-    q = jnp.min(networks.q_values(critic_params, batch["obs"], action), axis=-1)
+    q = networks.min_q(critic_params, batch["obs"], action)
     return jnp.mean(alpha * logp - q), logp
 
   return actor_loss
@@ -83,7 +83,7 @@ def make_alpha_loss(config) -> Callable:
 
 
 def polyak(target, params, tau):
-  """The target critic's Polyak average ``(1 − τ)·target + τ·params`` (spec §1.4; τ = 0 leaves it)."""
+  """The target critic's Polyak average ``(1 − τ)·target + τ·params`` (docs/algorithm.md §1.4; τ = 0 leaves it)."""
   return jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p, target, params)
 
 
@@ -111,8 +111,11 @@ def make_update(config, networks: Networks, advantage: bool) -> Callable:
     batch = actor_batch if advantage else model_batch
     (a_loss, logp), a_grads = actor_grad(s.actor_params, critic_params, s.target_critic_params,
                                          s.alpha, batch, k_actor)
-    a_updates, actor_opt_state = opt.update(a_grads, s.actor_opt_state, s.actor_params)
-    actor_params = optax.apply_updates(s.actor_params, a_updates)
+    if config.sac_update_actor:
+      a_updates, actor_opt_state = opt.update(a_grads, s.actor_opt_state, s.actor_params)
+      actor_params = optax.apply_updates(s.actor_params, a_updates)
+    else:  # a control run (Config.sac_update_actor): the actor keeps its parameters
+      actor_params, actor_opt_state = s.actor_params, s.actor_opt_state
 
     log_alpha, alpha_opt_state, alpha = s.log_alpha, s.alpha_opt_state, s.alpha
     al_loss = jnp.float32(0.0)

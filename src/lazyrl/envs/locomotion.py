@@ -1,4 +1,4 @@
-"""Brax locomotion envs with the observation layouts and model termination functions of spec §1.1.
+"""Brax locomotion envs with the observation layouts and model termination functions of docs/algorithm.md §1.1.
 
 Observations follow the MBPO truncations the paper uses: ant 27-D (``qpos[2:]``, ``qvel``; Brax's
 own layout without contact forces) and humanoid 45-D (``qpos[2:]``, ``qvel``; the first 45 of Brax's

@@ -177,7 +177,7 @@ def dense_reward(obs: jax.Array) -> jax.Array:
 
 
 def is_success(episode_return: jax.Array) -> jax.Array:
-  """An evaluation episode succeeds when its (sparse) return is > 0 (spec §1.5 step 6)."""
+  """An evaluation episode succeeds when its (sparse) return is > 0 (docs/algorithm.md §1.5 step 6)."""
   return jnp.asarray(episode_return) > 0
 
 
@@ -279,7 +279,7 @@ class PointMaze(PipelineEnv):
 
 
 def no_termination(next_obs: jax.Array) -> jax.Array:
-  """Model rollouts in the maze never terminate (spec §1.1)."""
+  """Model rollouts in the maze never terminate (docs/algorithm.md §1.1)."""
   return jnp.zeros((), dtype=bool)
 
 

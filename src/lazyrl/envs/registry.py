@@ -1,4 +1,4 @@
-"""Registry of the environments lazyrl trains on (spec §1.1).
+"""Registry of the environments lazyrl trains on (docs/algorithm.md §1.1).
 
 Each entry is an :class:`EnvSpec`: how to build the real Brax environment for a backend, the
 model termination function applied to predicted next observations, and the episode cap. Other
@@ -33,7 +33,7 @@ class EnvSpec:
   Attributes:
     name: lazyrl's name of the env (``ant``, ``pointmaze``, ...).
     make: ``make(backend) -> brax.envs.Env``, observation truncation already applied.
-    termination: ``termination(next_obs) -> bool`` on one predicted next observation (spec §1.1);
+    termination: ``termination(next_obs) -> bool`` on one predicted next observation (docs/algorithm.md §1.1);
       used for model rollouts only.
     observation_size, action_size: sizes after truncation.
     episode_length: time limit of the real env (truncation, never termination).
@@ -41,7 +41,7 @@ class EnvSpec:
     observation_layout: a name for the observation vector's layout, stored in exploration datasets
       and checked when they are loaded (a dataset of another layout is rejected).
     reports_success: evaluation also reports ``success_rate``, the fraction of episodes with
-      return > 0 (sparse-reward tasks such as pointmaze, spec §1.5 step 6).
+      return > 0 (sparse-reward tasks such as pointmaze, docs/algorithm.md §1.5 step 6).
   """
 
   name: str
@@ -64,6 +64,10 @@ _LAZY = {
     "ant": "lazyrl.envs.locomotion",
     "humanoid": "lazyrl.envs.locomotion",
     "pointmaze": "lazyrl.envs.pointmaze",
+    "inverted_pendulum": "lazyrl.envs.small",
+    "inverted_double_pendulum": "lazyrl.envs.small",
+    "reacher": "lazyrl.envs.small",
+    "pusher": "lazyrl.envs.small",
 }
 
 

@@ -1,4 +1,4 @@
-"""The exact domains of the paper's Figure 2 (lamps_spec.md Parts 2–4), each a vmapped `lax.scan`.
+"""The exact domains of the paper's Figure 2 (docs/algorithm.md Parts 2–4), each a vmapped `lax.scan`.
 
 * :mod:`.helicopter` — helicopter hover, SysID (iLQR) vs LAMPS (one LQR pass at hover);
 * :mod:`.widetree` — WideTree, Hedge with SysID's classification loss vs LAMPS-MM's value loss;

@@ -1,4 +1,4 @@
-"""Fixed-capacity aggregated data sets (spec §2.8 / Part 3 / §4.2 `dataset`): arrays + count + mask.
+"""Fixed-capacity aggregated data sets (docs/algorithm.md §2.8 / Part 3 / §4.2 `dataset`): arrays + count + mask.
 
 The original code appends to a deque whose cap is never reached; here the capacity is set to the
 run's total number of samples, so appends never wrap and shapes stay fixed under `jit`/`vmap`.

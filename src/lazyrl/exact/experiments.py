@@ -1,6 +1,6 @@
 """One entry point per exact domain: run both algorithms over a batch of seeds, return a JSON-ready dict.
 
-Layout of the result (lamps_spec.md §2.9, Part 3, §4.2; issue #4):
+Layout of the result (docs/algorithm.md §2.9, Part 3, §4.2):
 ``{"domain", "seeds", "samples", "series": {"ALGO/METRIC": [[per-iteration values] per seed]},
 "expert": {...}, "config": {...}}``; index 0 of every series is before the first fit.
 ``samples`` counts real-world samples: 100 per iteration (helicopter, LDS) or the learner's 3

@@ -1,4 +1,4 @@
-"""Quasi-Newton model fitting with exact gradients (spec §2.7, Part 3).
+"""Quasi-Newton model fitting with exact gradients (docs/algorithm.md §2.7, Part 3).
 
 The original fits with scipy's BFGS (forward-difference gradients, |∇|_∞ < gtol). Here gradients are
 exact (`jax.grad`) and the optimiser is one of
@@ -74,7 +74,7 @@ def minimize(loss: Callable, x0, gtol: float, maxiter: int | None = None, method
 def minimize_with_restarts(loss: Callable, x0, key, num_restarts: int, scale: float, gtol: float,
                            maxiter: int | None = None, method: str = "lbfgs"):
   """Minimise from x0 and from ``num_restarts`` points x0 + scale·N(0, I); keep the lowest final
-  loss (`fit_model`, spec §2.7). Returns (x, loss(x))."""
+  loss (`fit_model`, docs/algorithm.md §2.7). Returns (x, loss(x))."""
   noise = scale * jax.random.normal(key, (num_restarts,) + x0.shape, x0.dtype)
   starts = jnp.concatenate([x0[None], x0[None] + noise], axis=0)
   xs, fs = jax.vmap(lambda s: minimize(loss, s, gtol, maxiter, method))(starts)

@@ -1,4 +1,4 @@
-"""Helicopter hover experiment: SysID (iLQR) vs LAMPS (one LQR pass at hover) (lamps_spec.md §2.7–2.9).
+"""Helicopter hover experiment: SysID (iLQR) vs LAMPS (one LQR pass at hover) (docs/algorithm.md §2.7–2.9).
 
 `run_seed(config, key, expert)` is one seed's whole experiment: the nominal model, π₀ (iLQR on it),
 the exploration data ν, then a `lax.scan` over iterations (real rollout with early stop → 100 samples
@@ -27,7 +27,7 @@ METRICS = ("real_cost", "lqr_calls", "model_cost", "expert_model_cost", "model_e
 
 @dataclass(frozen=True)
 class HelicopterConfig:
-  """Constants of spec §2.8 (`hover_sys_id.py`) and the planner/fit settings of §2.5–2.7."""
+  """Constants of docs/algorithm.md §2.8 (`hover_sys_id.py`) and the planner/fit settings of §2.5–2.7."""
 
   algo: str = "lamps"  # "lamps" (pdl=True) or "sysid"
   num_iterations: int = 20
@@ -62,14 +62,14 @@ def _cost(config: HelicopterConfig, dtype):
 
 
 def plan_sysid(config: HelicopterConfig, params):
-  """SysID planner (iLQR to convergence, spec §2.6); returns (controller, LQR calls)."""
+  """SysID planner (iLQR to convergence, docs/algorithm.md §2.6); returns (controller, LQR calls)."""
   x0 = jnp.zeros(heli.STATE_DIM, params.dtype)
   res = ilqr(_dynamics(config, params), x0, _cost(config, params.dtype), config.horizon, config.ilqr)
   return res.controller, res.num_lqr_calls
 
 
 def plan_lamps(config: HelicopterConfig, params):
-  """LAMPS policy step: one backward pass at hover (spec §2.6); returns (controller, 1)."""
+  """LAMPS policy step: one backward pass at hover (docs/algorithm.md §2.6); returns (controller, 1)."""
   x0 = jnp.zeros(heli.STATE_DIM, params.dtype)
   ctrl = hover_controller(_dynamics(config, params), x0, _cost(config, params.dtype), config.horizon,
                           config.ilqr)
@@ -77,12 +77,12 @@ def plan_lamps(config: HelicopterConfig, params):
 
 
 def expert_controller(config: HelicopterConfig):
-  """π* = SysID planner on θ* (noise-free); returns (controller, LQR calls) (spec §2.8 step 2)."""
+  """π* = SysID planner on θ* (noise-free); returns (controller, LQR calls) (docs/algorithm.md §2.8 step 2)."""
   return plan_sysid(config, jnp.asarray(heli.TRUE_PARAMS))
 
 
 def real_rollout(config: HelicopterConfig, ctrl: FeedForwardController, key, early_stop: bool):
-  """`rollout(..., add_noise=True)` in the real world θ* (spec §2.3), fixed length H with masks.
+  """`rollout(..., add_noise=True)` in the real world θ* (docs/algorithm.md §2.3), fixed length H with masks.
 
   Returns (xs [H+1, n], us [H, m], valid [H] (transition t kept), cost). With early stop the
   episode ends at the first t with |[x_t; u_t]| > 5: transitions 0..t−1 are kept and the cost is
@@ -124,7 +124,7 @@ def model_cost(config: HelicopterConfig, ctrl: FeedForwardController, params):
 
 
 def fit_loss(config: HelicopterConfig, params, data: dict, mask):
-  """ℓ(θ) of spec §2.7 on a data set (used for the logged `model_errors` on ν)."""
+  """ℓ(θ) of docs/algorithm.md §2.7 on a data set (used for the logged `model_errors` on ν)."""
   return hfit.fit_loss(params, data, mask, config.dt, config.correct_rotation)
 
 
@@ -137,7 +137,7 @@ def fit_model(config: HelicopterConfig, data: buf_lib.Buffer, nominal, key):
 
 
 def exploration_data(config: HelicopterConfig, expert: FeedForwardController, key):
-  """ν: `num_expert_rollouts` noisy expert rollouts, no early stop, stored as transitions (§2.8.3)."""
+  """ν: `num_expert_rollouts` noisy expert rollouts, no early stop, stored as transitions (docs/algorithm.md §2.8 step 3)."""
   keys = jax.random.split(key, config.num_expert_rollouts)
   xs, us, _, _ = jax.vmap(lambda k: real_rollout(config, expert, k, False))(keys)
   n = config.num_expert_rollouts * config.horizon
@@ -146,7 +146,7 @@ def exploration_data(config: HelicopterConfig, expert: FeedForwardController, ke
 
 def sample_transitions(config: HelicopterConfig, nu: dict, xs, us, valid, key):
   """100 samples: each from ν with prob. 0.5 (always if the rollout kept no transition), else a
-  uniformly random kept transition of the learner's rollout (spec §2.8.5)."""
+  uniformly random kept transition of the learner's rollout (docs/algorithm.md §2.8 step 5)."""
   k_coin, k_nu, k_roll = jax.random.split(key, 3)
   b = config.samples_per_iteration
   n_valid = jnp.sum(valid)
@@ -169,7 +169,7 @@ def _stats(config, ctrl, params, expert, nu, calls, key):
 
 
 def run_seed(config: HelicopterConfig, key, expert: FeedForwardController, progress=None):
-  """One seed of `hover_sys_id(pdl)` (spec §2.8). Returns (metric -> [K+1], expert real cost)."""
+  """One seed of `hover_sys_id(pdl)` (docs/algorithm.md §2.8). Returns (metric -> [K+1], expert real cost)."""
   plan = plan_lamps if config.algo == "lamps" else plan_sysid
   k_nom, k_nu, k_eval0, k_loop, k_best = jax.random.split(key, 5)
   nominal = heli.nominal_params(k_nom)

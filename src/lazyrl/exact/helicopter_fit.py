@@ -1,4 +1,4 @@
-"""Helicopter model fitting (lamps_spec.md §2.7): ℓ(θ) = mean_i |step(x_i, u_i; θ) − x'_i|², BFGS.
+"""Helicopter model fitting (docs/algorithm.md §2.7): ℓ(θ) = mean_i |step(x_i, u_i; θ) − x'_i|², BFGS.
 
 :func:`fit_loss` evaluates ℓ directly through :func:`lazyrl.exact.envs.helicopter.step`. :func:`fit_model`
 minimises the *same* function written through sufficient statistics, which makes one evaluation
@@ -24,7 +24,7 @@ _RATE_PARAMS = ((4, 5, 6), (7, 8, 9), (10, 11, 12))  # (θ_α, θ_β, θ_γ) of 
 
 
 def fit_loss(params, data: dict, mask, dt: float = heli.DT, correct_rotation: bool = False):
-  """ℓ(θ) = mean over valid rows of |step(x, u; θ) − x'|² (spec §2.7), evaluated directly."""
+  """ℓ(θ) = mean over valid rows of |step(x, u; θ) − x'|² (docs/algorithm.md §2.7), evaluated directly."""
   pred = jax.vmap(lambda x, u: heli.step(x, u, params, dt, None, correct_rotation))(data["x"], data["u"])
   err = jnp.sum((pred - data["x_next"]) ** 2, axis=-1)
   return jnp.sum(jnp.where(mask, err, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
@@ -82,7 +82,7 @@ def fit_model(data: dict, mask, nominal, key, num_restarts: int = 4, restart_sca
               gtol: float = 1e-3, maxiter: int | None = None, dt: float = heli.DT,
               correct_rotation: bool = False, method: str = "lbfgs"):
   """`fit_model(dataset, nominal)`: quasi-Newton (|∇|_∞ < 1e-3) from θ_nom and from ``num_restarts``
-  points θ_nom + 0.1·N(0, I), keeping the lowest final loss (spec §2.7). Returns (θ, ℓ(θ))."""
+  points θ_nom + 0.1·N(0, I), keeping the lowest final loss (docs/algorithm.md §2.7). Returns (θ, ℓ(θ))."""
   stats = fit_statistics(data, mask, dt, correct_rotation)
   loss = lambda th: fit_loss_from_statistics(th, stats, dt)
   return minimize_with_restarts(loss, nominal, key, num_restarts, restart_scale, gtol, maxiter, method)

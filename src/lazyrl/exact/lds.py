@@ -1,4 +1,4 @@
-"""LDS experiment: SysID (MLE) vs LAMPS-MM (value moment matching, FTRL) (lamps_spec.md Part 3).
+"""LDS experiment: SysID (MLE) vs LAMPS-MM (value moment matching, FTRL) (docs/algorithm.md Part 3).
 
 `run_seed(config, key)` is one seed's `lds_sys_id(mle)`: a `lax.scan` over iterations of
 (learner and expert real rollouts → 100 samples (coin 0.5, t ~ U{0..H−1}) → fit from (I, e₁) →
@@ -24,7 +24,7 @@ METRICS = ("real_cost",)
 
 @dataclass(frozen=True)
 class LdsConfig:
-  """Constants of spec Part 3 (`lds_sys_id.py`)."""
+  """Constants of docs/algorithm.md Part 3 (`lds_sys_id.py`)."""
 
   algo: str = "lamps-mm"  # "lamps-mm" (moment matching) or "sysid" (MLE)
   num_iterations: int = 50
@@ -61,7 +61,7 @@ def real_rollout(K, horizon: int):
 
 def sample_transitions(config: LdsConfig, learner, expert_traj, key):
   """100 samples (x_t, u_t, x_{t+1}, t): t ~ U{0..H−1}, the expert's transition with prob. 0.5
-  else the learner's (spec Part 3)."""
+  else the learner's (docs/algorithm.md Part 3)."""
   k_coin, k_t = jax.random.split(key)
   b = config.samples_per_iteration
   from_expert = jax.random.uniform(k_coin, (b,)) < config.baseline_prob
@@ -95,7 +95,7 @@ def _push(P_buffer, P_count, P):
 
 
 def run_seed(config: LdsConfig, key, progress=None):
-  """One seed (spec Part 3 loop); returns ({"real_cost": [K+1]}, expert real cost)."""
+  """One seed (docs/algorithm.md Part 3 loop); returns ({"real_cost": [K+1]}, expert real cost)."""
   H = config.horizon
   K_exp, _ = expert(H)
   xe, ue, best_cost = real_rollout(K_exp, H)

@@ -1,4 +1,4 @@
-"""No-regret learners over a finite model class (paper Alg. 2 / Alg. 4; lamps_spec.md §4.2).
+"""No-regret learners over a finite model class (paper Alg. 2 / Alg. 4; docs/algorithm.md §4.2).
 
 * Hedge (exponential weights, = FTRL with an entropic regulariser on the simplex):
   w_j ← w_j·exp(−ε·ℓ_j), played distribution w/Σw. Weights are kept as log-weights, which is the

@@ -1,4 +1,4 @@
-"""WideTree experiment: Hedge over {M^bad, M^good}, SysID vs LAMPS-MM losses (lamps_spec.md §4.2).
+"""WideTree experiment: Hedge over {M^bad, M^good}, SysID vs LAMPS-MM losses (docs/algorithm.md §4.2).
 
 `run_seed(config, key)` is one seed's `run()`: a `lax.scan` over iterations of (one learner and one
 expert episode in the real world → 6 transitions aggregated → each model's loss on the whole data
@@ -24,7 +24,7 @@ METRICS = ("p_good", "p_bad", "real_cost")
 
 @dataclass(frozen=True)
 class WideTreeConfig:
-  """Constants of spec §4.2 (`widetree_sys_id.py` defaults)."""
+  """Constants of docs/algorithm.md §4.2 (`widetree_sys_id.py` defaults)."""
 
   algo: str = "lamps-mm"  # "lamps-mm" (value moment loss) or "sysid" (classification loss)
   num_iterations: int = 100
@@ -64,7 +64,7 @@ def _metrics(probs, policy):
 
 
 def run_seed(config: WideTreeConfig, key, progress=None):
-  """One seed of `run()` (spec §4.2); returns metric -> [K+1] (index 0 = before any update)."""
+  """One seed of `run()` (docs/algorithm.md §4.2); returns metric -> [K+1] (index 0 = before any update)."""
   k_models, k_init, k_pol, k_exp, k_loop = jax.random.split(key, 5)
   models = wt.model_class(k_models, config.n_models, config.n_leaves)
   real = wt.real_world(config.n_leaves)

@@ -1,9 +1,20 @@
-"""argparse value types shared by the command-line scripts: the error names the flag, and the
-script's parser turns it into one line on stderr with exit code 2."""
+"""The command-line scripts' argparse pieces: :class:`ArgumentParser`, whose errors are one line on
+stderr (``PROG: error: MESSAGE``) with exit code 2, and value types whose error names the flag."""
 from __future__ import annotations
 
 import argparse
 import math
+import sys
+
+
+class ArgumentParser(argparse.ArgumentParser):
+  """``argparse.ArgumentParser`` whose errors are one line, ``PROG: error: MESSAGE`` on stderr, and
+  exit code 2: no usage dump, no traceback. Pass ``prog`` (the script's file name), so that the
+  line names the script also when its ``main`` is called from another program."""
+
+  def error(self, message: str):
+    sys.stderr.write(f"{self.prog}: error: {message}\n")
+    sys.exit(2)
 
 
 def int_at_least(name: str, low: int, below: int | None = None):

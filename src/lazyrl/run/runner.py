@@ -1,6 +1,9 @@
 """Driving a multi-seed run: one compiled epoch for all seeds, metrics, plots, checkpoints, resume.
 
-``scripts/train.py`` is a thin command line over :func:`train`. A run directory holds
+:func:`train` and :class:`Run` train a :class:`lazyrl.config.Config` exactly as given.
+:mod:`lazyrl.run.launch`, which ``scripts/train.py`` is a thin command line over, builds them from
+a command's inputs (env, algorithms, seeds, overrides, dataset or a folder to resume) and sizes
+``expert_size`` to the dataset. A run directory holds
 ``config.json`` (the config and the seeds), ``metrics.csv`` (one row per seed per epoch),
 ``curve.png`` (refreshed every epoch) and ``checkpoints/`` (orbax, see :mod:`lazyrl.run.checkpoint`).
 """
@@ -22,7 +25,8 @@ from lazyrl.run import metrics_log as runlog
 from lazyrl.run import plotting
 from lazyrl.run import sharding
 from lazyrl.util.files import atomic_write_bytes
-from lazyrl.engine.mbrl import fault_names, init, lamps_step_seeds
+from lazyrl.engine.mbrl import init, lamps_step_seeds
+from lazyrl.engine.numerics import fault_names
 from lazyrl.config import Config, config_from_dict
 from lazyrl.datasets.format import Exploration
 from lazyrl.version import __version__
@@ -225,7 +229,10 @@ def train(config: Config, seeds: Sequence[int], exploration: Exploration | None,
           budget_s: float | None = None) -> list[dict]:
   """Trains ``config`` for every seed in one program; returns the metrics rows.
 
-  With ``resume=True`` the run in ``out_dir`` continues from its latest complete checkpoint and
+  ν is the first ``config.nu_size`` rows of ``exploration``: the config is used as given. To use a
+  larger dataset whole, as ``scripts/train.py`` does unless ``expert_size`` is set, pass
+  ``lazyrl.run.launch.expert_size_from_dataset(config, exploration)`` (or train through
+  :mod:`lazyrl.run.launch`). With ``resume=True`` the run in ``out_dir`` continues from its latest complete checkpoint and
   gives the same metrics as an uninterrupted run. ``devices`` (default: all local devices, which
   must divide the number of seeds) spreads the seeds over a 1-D mesh (:mod:`lazyrl.run.sharding`).
   ``budget_s``: see :func:`train_interleaved`.

@@ -26,12 +26,18 @@ def maybe(pred: jax.Array, fn: Callable[[T], T], x: T) -> T:
   return jax.lax.while_loop(lambda c: c[0], body, (jnp.asarray(pred, bool), x))[1]
 
 
+def tree_where(pred: jax.Array, on_true: T, on_false: T) -> T:
+  """``jnp.where(pred, a, b)`` leaf by leaf over two pytrees of one structure."""
+  return jax.tree.map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)
+
+
 def strong(tree: T) -> T:
   """Removes weak types (e.g. Brax's Python-float metrics) so scan carries keep one signature."""
   return jax.tree.map(lambda v: jax.lax.convert_element_type(v, jnp.asarray(v).dtype), tree)
 
 
 def all_finite(tree) -> jax.Array:
+  """Every float leaf of ``tree`` is finite (other leaves are ignored)."""
   leaves = [jnp.all(jnp.isfinite(v)) for v in jax.tree.leaves(tree)
             if jnp.issubdtype(jnp.asarray(v).dtype, jnp.inexact)]
   return jnp.all(jnp.stack(leaves)) if leaves else jnp.bool_(True)

@@ -1,4 +1,4 @@
-"""Finite-horizon LQR and iLQR (lamps_spec.md §2.4–2.6, Part 3)."""
+"""Finite-horizon LQR and iLQR (docs/algorithm.md §2.4–2.6, Part 3)."""
 
 from lazyrl.exact.control.ilqr import (
     FeedForwardController,

@@ -1,4 +1,4 @@
-"""Controllers, linearisation, rollouts and iLQR with line search (lamps_spec.md §2.4–2.6).
+"""Controllers, linearisation, rollouts and iLQR with line search (docs/algorithm.md §2.4–2.6).
 
 Everything is a pure function of explicit arrays; `dynamics(x, u) -> x'` is a closure over the
 model parameters (noise-free planning model). iLQR's outer loop (≤ ``max_iterations`` backward
@@ -20,10 +20,10 @@ from lazyrl.exact.control.lqr import lqr_backward_tv
 
 @dataclass(frozen=True)
 class IlqrConfig:
-  """Static iLQR settings (spec §2.5–2.6).
+  """Static iLQR settings (docs/algorithm.md §2.5–2.6).
 
   linearization: "fd" (central differences with step ``fd_eps``, the original) or "jacfwd".
-  standard_form: False = the original controller `(1−α)ū + αk + K(x − (1−α)x̄)` (spec §2.4);
+  standard_form: False = the original controller `(1−α)ū + αk + K(x − (1−α)x̄)` (docs/algorithm.md §2.4);
   True = the textbook `ū + αk + K(x − x̄)` (an extra, not the default).
   """
 
@@ -42,7 +42,7 @@ class IlqrConfig:
 class QuadraticCost:
   """Stage ½|x−x*_t|²_Q + ½|u−u*_t|²_R + offset, terminal ½|x−x*_H|²_Qf + offset.
 
-  The helicopter's cost (spec §2.3) is Q = R = Qf = I, zero targets and offset 0.5 (the constant 1
+  The helicopter's cost (docs/algorithm.md §2.3) is Q = R = Qf = I, zero targets and offset 0.5 (the constant 1
   of the augmented state [x; 1]).
   """
 
@@ -63,7 +63,7 @@ class QuadraticCost:
 
 
 def identity_cost(n: int, m: int, horizon: int, offset: float = 0.5, dtype=None) -> QuadraticCost:
-  """The helicopter hover cost of spec §2.3 (Q = R = Qf = I, zero targets, offset 0.5)."""
+  """The helicopter hover cost of docs/algorithm.md §2.3 (Q = R = Qf = I, zero targets, offset 0.5)."""
   dtype = dtype or jnp.zeros(()).dtype
   eye_n = jnp.eye(n, dtype=dtype)
   return QuadraticCost(eye_n, jnp.eye(m, dtype=dtype), eye_n, jnp.zeros((horizon + 1, n), dtype),
@@ -72,7 +72,7 @@ def identity_cost(n: int, m: int, horizon: int, offset: float = 0.5, dtype=None)
 
 @struct.dataclass
 class FeedForwardController:
-  """`LinearControllerWithFeedForwardAndNoOffset(k, K, x̄, ū)` with its line-search α (spec §2.4)."""
+  """`LinearControllerWithFeedForwardAndNoOffset(k, K, x̄, ū)` with its line-search α (docs/algorithm.md §2.4)."""
 
   k: jax.Array  # [H, m]
   K: jax.Array  # [H, m, n]
@@ -102,7 +102,7 @@ class IlqrResult:
 
 
 def linearize(dynamics: Callable, x_bar, u_bar, eps: float = 0.01, method: str = "fd"):
-  """A_t = ∂f/∂x, B_t = ∂f/∂u at (x̄_t, ū_t), t < H (spec §2.5), returns (A [H,n,n], B [H,n,m]).
+  """A_t = ∂f/∂x, B_t = ∂f/∂u at (x̄_t, ū_t), t < H (docs/algorithm.md §2.5), returns (A [H,n,n], B [H,n,m]).
 
   "fd": central differences `(f(x̄+εe_i) − f(x̄−εe_i)) / 2ε` on each coordinate (the original);
   "jacfwd": exact forward-mode Jacobians.
@@ -137,14 +137,14 @@ def rollout(dynamics: Callable, controller: FeedForwardController, x0, cost: Qua
 
 
 def solve_controller(dynamics: Callable, x_bar, u_bar, cost: QuadraticCost, config: IlqrConfig):
-  """`solve_controller`: linearise along (x̄, ū) and run one backward pass (one LQR call, spec §2.5)."""
+  """`solve_controller`: linearise along (x̄, ū) and run one backward pass (one LQR call, docs/algorithm.md §2.5)."""
   A, B = linearize(dynamics, x_bar, u_bar, config.fd_eps, config.linearization)
   k, K = lqr_backward_tv(A, B, x_bar, u_bar, cost.x_target, cost.u_target, cost.Q, cost.R, cost.Qf)
   return FeedForwardController(k, K, x_bar, u_bar, jnp.ones((), x_bar.dtype))
 
 
 def hover_controller(dynamics: Callable, x0, cost: QuadraticCost, horizon: int, config: IlqrConfig):
-  """LAMPS policy step (`optimal_hover_controller_psdp_2`, spec §2.6): one backward pass along
+  """LAMPS policy step (`optimal_hover_controller_psdp_2`, docs/algorithm.md §2.6): one backward pass along
   x̄ = x0 (here the hover state), ū = 0. Counts 1 LQR call."""
   n = x0.shape[0]
   m = cost.R.shape[0]
@@ -154,7 +154,7 @@ def hover_controller(dynamics: Callable, x0, cost: QuadraticCost, horizon: int, 
 
 
 def ilqr(dynamics: Callable, x0, cost: QuadraticCost, horizon: int, config: IlqrConfig) -> IlqrResult:
-  """SysID planner `optimal_hover_controller_ilqr` (spec §2.6).
+  """SysID planner `optimal_hover_controller_ilqr` (docs/algorithm.md §2.6).
 
   Start from the hover controller (1 call) and its model rollout (x̄, ū, J). Then up to
   ``max_iterations`` times: a backward pass along (x̄, ū) (1 call); line search α = 1, ½, …,

@@ -1,9 +1,9 @@
-"""Finite-horizon LQR backward passes (lamps_spec.md §2.5 and Part 3), as `lax.scan`s.
+"""Finite-horizon LQR backward passes (docs/algorithm.md §2.5 and Part 3), as `lax.scan`s.
 
 * :func:`lqr_backward_tv` is the Gauss-Newton iLQR step of the helicopter code
-  (`lqr_linearized_tv`, spec §2.5): a time-varying linearisation around a nominal (x̄, ū) with
+  (`lqr_linearized_tv`, docs/algorithm.md §2.5): a time-varying linearisation around a nominal (x̄, ū) with
   quadratic costs around targets, no regularisation, the 0.5 cost factor dropped uniformly.
-* :func:`riccati_ltv` is the LDS Riccati recursion with the code's 0.5 factors (spec Part 3):
+* :func:`riccati_ltv` is the LDS Riccati recursion with the code's 0.5 factors (docs/algorithm.md Part 3):
   P_H = 0.5·Qf, gains K_t and value matrices P_t with V_t(x) = xᵀP_t x.
 """
 
@@ -18,7 +18,7 @@ def _sym(m):
 
 
 def lqr_backward_tv(A, B, x_bar, u_bar, x_target=None, u_target=None, Q=None, R=None, Qf=None):
-  """Time-varying LQR backward pass of spec §2.5; returns (k [H, m], K [H, m, n]).
+  """Time-varying LQR backward pass of docs/algorithm.md §2.5; returns (k [H, m], K [H, m, n]).
 
   A: [H, n, n], B: [H, n, m] linearisations at (x̄_t, ū_t); x_bar: [H+1, n]; u_bar: [H, m].
   Costs C_x = Q(x̄_t − x*_t), C_u = R(ū_t − u*_t), C_xx = Q, C_uu = R, terminal V_x = Qf(x̄_H − x*_H),
@@ -59,7 +59,7 @@ def lqr_backward_tv(A, B, x_bar, u_bar, x_target=None, u_target=None, Q=None, R=
 
 
 def riccati_ltv(A, B, Q, R, Qf):
-  """LDS Riccati recursion `lqr_ltv` (spec Part 3) with the code's 0.5 factors.
+  """LDS Riccati recursion `lqr_ltv` (docs/algorithm.md Part 3) with the code's 0.5 factors.
 
   A: [H, n, n], B: [H, n, m] (a time-invariant model is A broadcast over t). P_H = 0.5·Qf;
   K_t = −(0.5R + BᵀP_{t+1}B)⁻¹BᵀP_{t+1}A; P_t = 0.5Q + K_tᵀ0.5RK_t + (A+BK_t)ᵀP_{t+1}(A+BK_t).

@@ -1,9 +1,9 @@
-"""Helicopter hover domain (lamps_spec.md Part 2, §2.1–2.3), pure JAX.
+"""Helicopter hover domain (docs/algorithm.md Part 2, §2.1–2.3), pure JAX.
 
 State x ∈ R¹²: NED velocity (0:3), NED position (3:6), body rates (6:9), orientation as an
-axis-angle vector (9:12). Action u ∈ R⁴. Parameters θ ∈ R²⁰ (spec §2.1).
+axis-angle vector (9:12). Action u ∈ R⁴. Parameters θ ∈ R²⁰ (docs/algorithm.md §2.1).
 
-The default dynamics reproduce the authors' code exactly, including its two quirks (spec §2.2):
+The default dynamics reproduce the authors' code exactly, including its two quirks (docs/algorithm.md §2.2):
 the axis-angle → quaternion routine uses sin(|a|) instead of sin(|a|/2), and the orientation update
 *adds* the composed rotation to the old axis-angle. ``correct_rotation=True`` switches to the
 physically correct half-angle quaternion and replaces (not adds) the orientation; it is an extra,
@@ -24,9 +24,9 @@ DT = 0.05
 HORIZON = 100
 CONTROL_LIMIT = 100.0  # `CONTROL_LIMITS = 1e2`: elementwise clip inside the dynamics only
 NOISE_SCALE = 0.1  # real-world noise 0.1·N(0, I₆) on (F_NED, τ)
-EARLY_STOP_NORM = 5.0  # early stop when |[x; u]| > 5 (spec §2.3)
+EARLY_STOP_NORM = 5.0  # early stop when |[x; u]| > 5 (docs/algorithm.md §2.3)
 
-#: θ* of spec §2.1: [m, Ixx, Iyy, Izz, Tx(3), Ty(3), Tz(3), Fx, Fy(2), Fz(3), g].
+#: θ* of docs/algorithm.md §2.1: [m, Ixx, Iyy, Izz, Tx(3), Ty(3), Tz(3), Fx, Fy(2), Fz(3), g].
 TRUE_PARAMS = np.array(
     [5.0, 0.3, 0.3, 0.3,
      0.0, -3.47 * 0.3, 13.20 * 0.3,
@@ -41,7 +41,7 @@ TRUE_PARAMS = np.array(
 
 
 def quat_multiply(l, r):
-  """Hamilton product l ⊗ r of quaternions stored [x, y, z, w] (spec §2.2)."""
+  """Hamilton product l ⊗ r of quaternions stored [x, y, z, w] (docs/algorithm.md §2.2)."""
   lx, ly, lz, lw = l[..., 0], l[..., 1], l[..., 2], l[..., 3]
   rx, ry, rz, rw = r[..., 0], r[..., 1], r[..., 2], r[..., 3]
   return jnp.stack(
@@ -59,18 +59,18 @@ def quat_conjugate(q):
 
 
 def rotate_vector(v, q):
-  """vec(q ⊗ [v, 0] ⊗ conj(q)) (spec §2.2 `rotate`)."""
+  """vec(q ⊗ [v, 0] ⊗ conj(q)) (docs/algorithm.md §2.2 `rotate`)."""
   vq = jnp.concatenate([v, jnp.zeros(v.shape[:-1] + (1,), v.dtype)], axis=-1)
   return quat_multiply(quat_multiply(q, vq), quat_conjugate(q))[..., :3]
 
 
 def express_in_frame(v, q):
-  """rotate(v, conj(q)): a world vector expressed in the body frame (spec §2.2)."""
+  """rotate(v, conj(q)): a world vector expressed in the body frame (docs/algorithm.md §2.2)."""
   return rotate_vector(v, quat_conjugate(q))
 
 
 def quat_from_axis_angle(a, correct: bool = False):
-  """Axis-angle → quaternion [x, y, z, w] (spec §2.2).
+  """Axis-angle → quaternion [x, y, z, w] (docs/algorithm.md §2.2).
 
   Faithful (default, the batched routine the original dynamics call): θ = |a|; q_v = a/2 if θ < 1e-4
   else (a/θ)·sin(θ); q_w = sqrt(1 − |q_v|²). ``correct=True`` uses sin(θ/2) and q_w = cos(θ/2).
@@ -87,7 +87,7 @@ def quat_from_axis_angle(a, correct: bool = False):
 
 
 def axis_angle_from_quat(q, correct: bool = False):
-  """Quaternion → axis-angle (spec §2.2): φ = 2·arcsin(|q_v|); 0 if φ < 1e-6 else q_v/|q_v|·φ.
+  """Quaternion → axis-angle (docs/algorithm.md §2.2): φ = 2·arcsin(|q_v|); 0 if φ < 1e-6 else q_v/|q_v|·φ.
 
   ``correct=True`` takes the shortest rotation (q ← −q when q_w < 0) and φ = 2·atan2(|q_v|, q_w).
   """
@@ -106,7 +106,7 @@ def axis_angle_from_quat(q, correct: bool = False):
 
 
 def step(state, action, params, dt: float = DT, noise=None, correct_rotation: bool = False):
-  """One explicit-Euler step x' = f(x, u; θ) of spec §2.2 (items 1–5), pure JAX.
+  """One explicit-Euler step x' = f(x, u; θ) of docs/algorithm.md §2.2 (items 1–5), pure JAX.
 
   ``noise`` (6,) is added to (F_NED, τ) (the real world draws it as 0.1·N(0, I₆)); ``None`` is
   the noise-free model. Controls are clipped to ±100 inside the dynamics only.
@@ -132,17 +132,17 @@ def step(state, action, params, dt: float = DT, noise=None, correct_rotation: bo
   if correct_rotation:
     a_next = axis_angle_from_quat(composed, correct=True)
   else:
-    a_next = a + axis_angle_from_quat(composed)  # the original's additive update (spec §2.2.5)
+    a_next = a + axis_angle_from_quat(composed)  # the original's additive update (docs/algorithm.md §2.2 step 5)
   return jnp.concatenate([v_next, pos_next, w_next, a_next])
 
 
 def stage_cost(x, u):
-  """c(x, u) = 0.5·[x;1]ᵀI₁₃[x;1] + 0.5·uᵀu = 0.5|x|² + 0.5 + 0.5|u|² (spec §2.3; u unclipped)."""
+  """c(x, u) = 0.5·[x;1]ᵀI₁₃[x;1] + 0.5·uᵀu = 0.5|x|² + 0.5 + 0.5|u|² (docs/algorithm.md §2.3; u unclipped)."""
   return 0.5 * jnp.sum(x * x) + 0.5 + 0.5 * jnp.sum(u * u)
 
 
 def terminal_cost(x):
-  """0.5|x_H|² + 0.5 (spec §2.3)."""
+  """0.5|x_H|² + 0.5 (docs/algorithm.md §2.3)."""
   return 0.5 * jnp.sum(x * x) + 0.5
 
 
@@ -153,6 +153,6 @@ def sample_noise(key, shape=()):
 
 
 def nominal_params(key):
-  """Initial model θ_nom = θ* + U[0, 1)²⁰ (spec §2.7)."""
+  """Initial model θ_nom = θ* + U[0, 1)²⁰ (docs/algorithm.md §2.7)."""
   theta = jnp.asarray(TRUE_PARAMS)
   return theta + jax.random.uniform(key, (PARAM_DIM,), theta.dtype)

@@ -1,4 +1,4 @@
-"""Time-varying linear system, time-invariant model class (lamps_spec.md Part 3), pure JAX.
+"""Time-varying linear system, time-invariant model class (docs/algorithm.md Part 3), pure JAX.
 
 Real world: x ∈ R⁵, u ∈ R¹, H = 100, x₀ = 0.1·1₅, A_t = 0.5·I (t even) / 1.5·I (t odd), B_t = e₁,
 no noise. Cost Σ_t 0.5·u_tᵀR u_t + 0.5·x_tᵀQ x_t + 0.5·x_Hᵀ Qf x_H with Q = 0, R = 1, Qf = I.
@@ -41,7 +41,7 @@ def true_dynamics(horizon: int = HORIZON):
 
 
 def cost_matrices():
-  """(Q, R, Qf) = (0₅ₓ₅, 1, I₅) (spec Part 3)."""
+  """(Q, R, Qf) = (0₅ₓ₅, 1, I₅) (docs/algorithm.md Part 3)."""
   dt = _dtype()
   return jnp.zeros((STATE_DIM, STATE_DIM), dt), jnp.ones((ACTION_DIM, ACTION_DIM), dt), jnp.eye(STATE_DIM, dtype=dt)
 
@@ -102,7 +102,7 @@ def mle_loss(theta, data: dict, mask):
 
 
 def moment_loss(theta, data: dict, mask, P_buffer, P_mask, reg: float = MM_REGULARIZER):
-  """LAMPS-MM loss `fit_model_moment` (value moment matching + FTRL regulariser, spec Part 3).
+  """LAMPS-MM loss `fit_model_moment` (value moment matching + FTRL regulariser, docs/algorithm.md Part 3).
 
   For every stored value function P^{(j)} (all past controllers, ``P_mask``):
   ℓ_j = mean_i (x'_iᵀP^{(j)}_{t_i+1}x'_i − x̂_iᵀP^{(j)}_{t_i+1}x̂_i)², x̂_i = A x_i + B u_i;

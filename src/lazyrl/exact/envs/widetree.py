@@ -1,4 +1,4 @@
-"""WideTree finite MDP and its two-model class (lamps_spec.md §4.1), pure JAX.
+"""WideTree finite MDP and its two-model class (docs/algorithm.md §4.1), pure JAX.
 
 States are 1-indexed as in the original (1 = root, 2/3 = its children, 4/5 = the parents of the
 leaves, 6..N+5 = leaves, terminal); arrays indexed by state have N+6 entries (entry 0 unused).
@@ -65,7 +65,7 @@ def model_class(key, n_models: int = 2, n_leaves: int = N_LEAVES) -> Tree:
 
 
 def step(tree: Tree, s, a, key):
-  """Sample s' ~ tree(s, a) (spec §4.1): at the root the intended child w.p. 0.7; 2 / 3 go to the
+  """Sample s' ~ tree(s, a) (docs/algorithm.md §4.1): at the root the intended child w.p. 0.7; 2 / 3 go to the
   parents; a parent goes to a uniform leaf of the bucket chosen by (parent, action). Leaves are
   terminal (s' = s)."""
   k_root, k_leaf = jax.random.split(key)
@@ -86,14 +86,14 @@ def cost(s, a):
 
 
 def optimal_policy(tree: Tree, key, n_leaves: int = N_LEAVES):
-  """`optimal_policy_and_values` (spec §4.1): uniformly random actions everywhere except the root,
+  """`optimal_policy_and_values` (docs/algorithm.md §4.1): uniformly random actions everywhere except the root,
   which takes action 1 if the tree's left child is 2, else 0. Returns int32 [N+6] (by state)."""
   policy = jax.random.randint(key, (num_states(n_leaves) + 1,), 0, 2)
   return policy.at[ROOT].set(jnp.where(tree.left == 2, 1, 0)).astype(jnp.int32)
 
 
 def values(n_leaves: int = N_LEAVES):
-  """The values array of every model's policy (spec §4.1): V(1) = 0.3, V(2) = 1, others 0 (by state)."""
+  """The values array of every model's policy (docs/algorithm.md §4.1): V(1) = 0.3, V(2) = 1, others 0 (by state)."""
   v = jnp.zeros(num_states(n_leaves) + 1, jnp.zeros(()).dtype)
   return v.at[ROOT].set(0.3).at[2].set(1.0)
 
