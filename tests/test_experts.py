@@ -149,9 +149,11 @@ def test_default_dataset_path_errors(monkeypatch, tmp_path):
 
 
 def test_default_dataset_path_delegates_pointmaze(monkeypatch):
-  monkeypatch.setattr(by_name.maze_waypoints, "default_dataset_path", lambda samples=None: f"/maze/{samples}")
-  assert by_name.default_dataset_path("pointmaze") == "/maze/None"
-  assert by_name.default_dataset_path("pointmaze", 50000) == "/maze/50000"
+  monkeypatch.setattr(by_name.maze_waypoints, "default_dataset_path",
+                      lambda samples=None, seed=0: f"/maze/{samples}/{seed}")
+  assert by_name.default_dataset_path("pointmaze") == "/maze/None/0"
+  assert by_name.default_dataset_path("pointmaze", 50000) == "/maze/50000/0"
+  assert by_name.default_dataset_path("pointmaze", 50000, seed=3) == "/maze/50000/3"
 
 
 def test_default_samples():

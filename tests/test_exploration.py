@@ -11,7 +11,6 @@ import os
 import zipfile
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -226,3 +225,35 @@ def test_default_dataset_into_init(env):
   assert ex.metadata["env"] == env and ex.metadata["expert_sha256"] == experts.load_expert(env).checksum
   if hasattr(lazyrl, "init") and hasattr(lazyrl, "make_config"):
     assert lazyrl.init(lazyrl.make_config(env, algo="lamps"), jax.random.key(0), ex) is not None
+
+
+def test_default_dataset_per_seed(monkeypatch, tmp_path, expert, dataset):
+  """Seed s's default dataset is the expert rolled out with seed s (its own cached file); seed 0's
+  is the shared default."""
+  monkeypatch.setenv("LAZYRL_CACHE_DIR", str(tmp_path))
+  p0, p1 = by_name.default_dataset_path(ENV, N, seed=0), by_name.default_dataset_path(ENV, N, seed=1)
+  assert p0 != p1 and "seed1" in os.path.basename(p1)
+  ex0, ex1 = (by_name.load_exploration(f"{ENV}:{N}", seed=s) for s in (0, 1))
+  np.testing.assert_array_equal(np.asarray(ex0.actions), dataset[0]["actions"])
+  assert ex1.metadata["seed"] == 1 and not np.array_equal(np.asarray(ex1.actions), np.asarray(ex0.actions))
+
+
+def test_default_dataset_of_another_solver(monkeypatch, tmp_path, expert):
+  """A run in the fast MJX solver gets ν rolled out in that physics, in a cache file of its own."""
+  monkeypatch.setenv("LAZYRL_CACHE_DIR", str(tmp_path))
+  calls = []
+
+  def fake(expert, samples, seed, mjx_solver):
+    calls.append((samples, seed, mjx_solver))
+    arrays = {k: np.zeros((samples, 11) if k.endswith("observations") else (samples, 3) if k == "actions"
+                          else (samples,), bool if k in ("terminals", "timeouts") else np.float32) for k in KEYS}
+    return arrays, dict(env=ENV, observation_layout=registry.get_env_spec(ENV).observation_layout,
+                        expert_sha256=expert.checksum, seed=seed, mjx_solver=mjx_solver)
+
+  monkeypatch.setattr(experts, "make_dataset", fake)
+  path = by_name.default_dataset_path(ENV, N, seed=2, mjx_solver="fast")
+  assert calls == [(N, 2, "fast")] and os.path.basename(path).endswith("seed2-fast.npz")
+  assert by_name.default_dataset_path(ENV, N, seed=2, mjx_solver="fast") == path and len(calls) == 1  # cached
+  assert by_name.load_exploration(ENV + f":{N}", seed=2, mjx_solver="fast").metadata["mjx_solver"] == "fast"
+  with pytest.raises(Exception, match="mjx_solver 'slow' is invalid"):
+    by_name.default_dataset_path(ENV, N, mjx_solver="slow")

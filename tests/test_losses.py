@@ -78,6 +78,33 @@ def test_tanh_gaussian_log_prob():
   np.testing.assert_allclose(logp, ref, rtol=1e-4, atol=1e-4)
 
 
+def test_humanoid_log_prob_includes_the_action_scale():
+  """Humanoid's actions span ±0.4 in the original env: log π is that of the scaled action,
+  pranz24's ``log(action_scale·(1 − y²) + ε)``, in the networks the engine builds for humanoid;
+  the ±1 envs keep scale 1."""
+  from lazyrl.engine import mbrl  # pylint: disable=import-outside-toplevel
+  from lazyrl.envs import registry  # pylint: disable=import-outside-toplevel
+  assert registry.get_env_spec("humanoid").action_scale == 0.4
+  assert all(registry.get_env_spec(e).action_scale == 1.0 for e in ("halfcheetah", "hopper", "walker2d", "ant"))
+  spec = registry.get_env_spec("humanoid")
+  nets = Networks(spec.observation_size, spec.action_size, 32, deterministic=False, action_scale=spec.action_scale)
+  assert mbrl.components(lazyrl.make_config("humanoid")).networks.action_scale == 0.4
+  params, _ = nets.init(jax.random.key(0))
+  rng = np.random.default_rng(2)
+  obs = rng.normal(size=(6, spec.observation_size)).astype(np.float32)
+  key = jax.random.key(5)
+  a, logp = nets.sample(params, jnp.asarray(obs), key)
+  mean, log_std = (np.asarray(v, np.float64) for v in nets.actor.apply(params, jnp.asarray(obs)))
+  xi = np.asarray(jax.random.normal(key, mean.shape), np.float64)
+  x = mean + np.exp(log_std) * xi
+  ref = np.sum(-0.5 * xi ** 2 - log_std - 0.5 * np.log(2 * np.pi) - np.log(0.4 * (1 - np.tanh(x) ** 2) + 1e-6), -1)
+  np.testing.assert_allclose(a, np.tanh(x), rtol=1e-5, atol=1e-6)
+  np.testing.assert_allclose(logp, ref, rtol=5e-4, atol=1e-3)  # float32 tanh near saturation
+  # against scale 1: 17·ln 2.5 higher where the actions are far from saturation
+  _, logp1 = tanh_gaussian_sample(jnp.asarray(mean, jnp.float32), jnp.asarray(log_std, jnp.float32), key)
+  np.testing.assert_allclose(np.asarray(logp) - np.asarray(logp1), 17 * np.log(2.5), atol=0.05)
+
+
 def test_critic_loss(setup):
   config, nets, actor, critic, target, batch = setup
   key = jax.random.key(7)

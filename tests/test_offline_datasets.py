@@ -399,6 +399,21 @@ def test_train_py_trains_on_a_d4rl_hdf5_file(tmp_path, capsys):
   assert [r["epoch"] for r in rows] == [0] and np.isfinite(rows[0]["eval_return"])
 
 
+def test_train_py_trains_on_a_minari_directory(tmp_path, capsys):
+  episodes = [_episode(20, seed=i) for i in range(4)]
+  root = _write_minari_by_hand(str(tmp_path / "hand-v0"), episodes)
+  out = tmp_path / "run"
+  code, err = run_main(_train_script().main, ["--env", ENV, "--seeds", "1", "--exploration", root + "/",
+                                              "--epochs", "1", "--out", str(out), "--no-progress"]
+                       + _tiny_sets(), capsys)
+  assert code == 0, err
+  record = json.loads((out / "config.json").read_text())
+  assert record["exploration"]["source"] == "minari:test/hand-v0" and record["exploration"]["count"] == 80
+  from lazyrl.run import metrics_log  # pylint: disable=import-outside-toplevel
+  rows = metrics_log.read_csv(str(out / "metrics.csv"))
+  assert [r["epoch"] for r in rows] == [0] and np.isfinite(rows[0]["eval_return"])
+
+
 def test_lazyrl_error_is_the_base(tmp_path):
   with pytest.raises(LazyRLError):
     lazyrl.load_exploration(str(tmp_path / "absent.hdf5"), env=ENV)

@@ -327,8 +327,8 @@ def load_expert(path_or_env: str | os.PathLike, env: str | None = None) -> Exper
 
 
 @functools.lru_cache(maxsize=None)
-def _env(env: str, backend: str):
-  return registry.make_env(env, backend)
+def _env(env: str, backend: str, mjx_solver: str = "brax"):
+  return registry.make_env(env, backend, mjx_solver)
 
 
 @functools.lru_cache(maxsize=None)
@@ -380,8 +380,8 @@ def evaluate(expert: Expert, episodes: int = 10, seed: int = 0, deterministic: b
 
 @functools.lru_cache(maxsize=None)
 def _collect_fn(env_name: str, backend: str, network_key: str, streams: int, length: int,
-                deterministic: bool):
-  env = _env(env_name, backend)
+                deterministic: bool, mjx_solver: str = "brax"):
+  env = _env(env_name, backend, mjx_solver)
   episode_length = registry.get_env_spec(env_name).episode_length
   apply = policy_apply_fn(json.loads(network_key), deterministic)
 
@@ -419,9 +419,10 @@ def default_samples(env: str) -> int:
 
 
 def collect(expert: Expert, samples: int, seed: int = 0, backend: str = "mjx",
-            stream_length: int | None = None,
-            deterministic: bool = False) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-  """Rolls the expert out for ``samples`` transitions (sampled actions unless ``deterministic``).
+            stream_length: int | None = None, deterministic: bool = False,
+            mjx_solver: str = "brax") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+  """Rolls the expert out for ``samples`` transitions (sampled actions unless ``deterministic``),
+  in the physics of ``backend`` and ``mjx_solver`` (:data:`lazyrl.envs.registry.MJX_SOLVERS`).
 
   ``ceil(samples / stream_length)`` streams of ``stream_length`` steps (default
   ``min(episode_length, samples)``) run in parallel (vmapped); rows are stream after stream, so the
@@ -438,7 +439,7 @@ def collect(expert: Expert, samples: int, seed: int = 0, backend: str = "mjx",
   streams = math.ceil(samples / length)
   t0 = time.time()
   fn = _collect_fn(expert.env, backend, _network_key(expert.description), streams, length,
-                   bool(deterministic))
+                   bool(deterministic), mjx_solver)
   out = jax.device_get(fn(expert.params, jax.random.PRNGKey(seed)))
   arrays = {}
   for k, v in out.items():
@@ -470,17 +471,19 @@ def collect(expert: Expert, samples: int, seed: int = 0, backend: str = "mjx",
 
 
 def make_dataset(expert: Expert, samples: int | None = None, seed: int = DEFAULT_DATASET_SEED,
-                 backend: str = "mjx",
-                 stream_length: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-  """Collects an exploration dataset from ``expert``; returns ``(arrays, metadata)`` ready for
+                 backend: str = "mjx", stream_length: int | None = None,
+                 mjx_solver: str = "brax") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+  """Collects an exploration dataset from ``expert`` (rollout seed ``seed``, physics ``backend`` /
+  ``mjx_solver``); returns ``(arrays, metadata)`` ready for
   :func:`lazyrl.datasets.format.save_exploration`."""
   samples = default_samples(expert.env) if samples is None else samples
-  arrays, stats = collect(expert, samples, seed=seed, backend=backend, stream_length=stream_length)
+  arrays, stats = collect(expert, samples, seed=seed, backend=backend, stream_length=stream_length,
+                          mjx_solver=mjx_solver)
   ev = expert.evaluation
   spec = registry.get_env_spec(expert.env)
   initial = make_config(expert.env).exploration_to_model_buffer  # rows that also go to the model buffer
   meta = dict(
-      env=expert.env, observation_layout=spec.observation_layout, backend=backend,
+      env=expert.env, observation_layout=spec.observation_layout, backend=backend, mjx_solver=mjx_solver,
       source=f"expert:{expert.env}:{expert.checksum[:12]}", policy="stochastic (sampled actions)",
       expert_sha256=expert.checksum, expert_algo=expert.description.get("algo"),
       expert_return=ev.get("return_mean"), expert_return_std=ev.get("return_std"),

@@ -463,27 +463,28 @@ def dataset_filename(samples: int, seed: int = DEFAULT_SEED) -> str:
   return f"pointmaze-{SOURCE}-n{int(samples)}-seed{int(seed)}-{DATASET_VERSION}.npz"
 
 
-def default_dataset_path(samples: int | None = None) -> str:
-  """Path of a shipped default pointmaze dataset (10000 or 50000 samples; None = 10000).
+def default_dataset_path(samples: int | None = None, seed: int = DEFAULT_SEED) -> str:
+  """Path of a default pointmaze dataset (10000 or 50000 samples; None = 10000) of stream ``seed``.
 
-  The file is made on first use from :data:`DEFAULT_SEED`, written with ``save_exploration``
-  (checksummed) into :func:`cache_dir`, and reused afterwards; a cached file that fails to read
-  (truncated, edited) or was made differently is rebuilt.
+  The file is made on first use from ``seed`` (:data:`DEFAULT_SEED` unless a run asks for one
+  dataset per seed), written with ``save_exploration`` (checksummed) into :func:`cache_dir`, and
+  reused afterwards; a cached file that fails to read (truncated, edited) or was made differently
+  is rebuilt.
   """
   samples = DEFAULT_SAMPLES if samples is None else samples
   if samples not in VALID_SAMPLES:
     raise ExplorationError(
         f"no default pointmaze dataset of {samples} samples; valid sizes: "
         f"{', '.join(str(n) for n in VALID_SAMPLES)}")
-  path = os.path.join(cache_dir(), dataset_filename(samples))
+  path = os.path.join(cache_dir(), dataset_filename(samples, seed))
   if os.path.exists(path):
     try:
       _, meta = read_exploration_file(path, "pointmaze")
-      if (meta.get("samples") == samples and meta.get("seed") == DEFAULT_SEED
+      if (meta.get("samples") == samples and meta.get("seed") == int(seed)
           and meta.get("version") == DATASET_VERSION and meta.get("source") == SOURCE):
         return path
     except ExplorationError:
       pass
-  arrays, meta = make_dataset(samples, DEFAULT_SEED)
+  arrays, meta = make_dataset(samples, int(seed))
   save_exploration(path, arrays, meta)
   return path

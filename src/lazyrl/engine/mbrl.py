@@ -92,7 +92,7 @@ def components(config) -> Components:
   with jax.ensure_compile_time_eval():  # the env's arrays are constants, even when first built in a trace
     env = registry.make_env(config.env, config.backend, config.mjx_solver)
   networks = Networks(spec.observation_size, spec.action_size, config.sac_hidden_size,
-                      config.deterministic_policy)
+                      config.deterministic_policy, action_scale=spec.action_scale)
   advantage = config.is_lamps and config.policy_exp_ratio <= 1.0
   update = sac.make_update(config, networks, advantage=advantage)
   return Components(spec=spec, env=env, networks=networks, update=update, advantage=advantage)

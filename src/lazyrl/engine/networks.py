@@ -64,25 +64,31 @@ class DeterministicPolicy(nn.Module):
     return _dense(self.action_size)(h)
 
 
-def tanh_gaussian_sample(mean: jax.Array, log_std: jax.Array, key: jax.Array
+def tanh_gaussian_sample(mean: jax.Array, log_std: jax.Array, key: jax.Array, action_scale: float = 1.0
                          ) -> tuple[jax.Array, jax.Array]:
   """Reparameterised tanh-Gaussian action and its log-probability (pranz24 ``GaussianPolicy.sample``).
 
-  ``x = mean + std·ξ``, ``a = tanh(x)``, ``log π = Σ_dims [log N(x; mean, std) − log(1 − a² + 1e-6)]``.
-  The ``1e-6`` guard is pranz24's (``distrax.Tanh``'s exact log-det differs from it when saturated).
+  ``x = mean + std·ξ``, ``a = tanh(x)``,
+  ``log π = Σ_dims [log N(x; mean, std) − log(action_scale·(1 − a²) + 1e-6)]``: the log-probability
+  of the original's action ``action_scale·a`` (``EnvSpec.action_scale``; the env itself receives
+  ``a``, which Brax maps to the actuators' range). The ``1e-6`` guard is pranz24's
+  (``distrax.Tanh``'s exact log-det differs from it when saturated).
   """
   base = distrax.Normal(mean, jnp.exp(log_std))
   x = base.sample(seed=key)
   a = jnp.tanh(x)
-  log_prob = jnp.sum(base.log_prob(x) - jnp.log(1.0 - a ** 2 + TANH_EPS), axis=-1)
+  jacobian = 1.0 - a ** 2 if action_scale == 1.0 else action_scale * (1.0 - a ** 2)
+  log_prob = jnp.sum(base.log_prob(x) - jnp.log(jacobian + TANH_EPS), axis=-1)
   return a, log_prob
 
 
 class Networks:
   """The actor and critic modules of one config, with the three ways of acting."""
 
-  def __init__(self, obs_size: int, action_size: int, hidden_size: int, deterministic: bool):
+  def __init__(self, obs_size: int, action_size: int, hidden_size: int, deterministic: bool,
+               action_scale: float = 1.0):
     self.obs_size, self.action_size, self.deterministic = obs_size, action_size, deterministic
+    self.action_scale = float(action_scale)  # EnvSpec.action_scale: enters log π only
     self.critic = QNetwork(hidden_size)
     self.actor = (DeterministicPolicy(hidden_size, action_size) if deterministic
                   else GaussianPolicy(hidden_size, action_size))
@@ -105,7 +111,7 @@ class Networks:
                        -DET_NOISE_CLIP, DET_NOISE_CLIP)
       return a + noise, jnp.zeros(a.shape[:-1])
     mean, log_std = self.actor.apply(actor_params, obs)
-    return tanh_gaussian_sample(mean, log_std, key)
+    return tanh_gaussian_sample(mean, log_std, key, self.action_scale)
 
   def mean_action(self, actor_params, obs: jax.Array) -> jax.Array:
     """``tanh(mean)`` (Gaussian) or ``tanh(head)`` (deterministic): what the real env receives."""

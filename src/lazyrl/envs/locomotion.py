@@ -108,16 +108,18 @@ def _make(brax_name: str, obs_size: int | None, backend: str, fast_reset: bool =
   return env
 
 
-# name: (brax name, observation size, action size, termination, observation layout)
+# name: (brax name, observation size, action size, termination, observation layout, action scale).
+# The action scale is gym's action bound (Humanoid-v2: ±0.4, which Brax's humanoid maps [-1, 1] to).
 _LOCOMOTION = {
-    "halfcheetah": ("halfcheetah", 17, 6, no_termination, "brax-halfcheetah:qpos[1:]+qvel"),
-    "hopper": ("hopper", 11, 3, hopper_termination, "brax-hopper:qpos[1:]+clip(qvel,10)"),
-    "walker2d": ("walker2d", 17, 6, walker2d_termination, "brax-walker2d:qpos[1:]+clip(qvel,10)"),
-    "ant": ("ant", 27, 8, ant_termination, "brax-ant:qpos[2:]+qvel"),
-    "humanoid": ("humanoid", 45, 17, humanoid_termination, "brax-humanoid:qpos[2:]+qvel"),
+    "halfcheetah": ("halfcheetah", 17, 6, no_termination, "brax-halfcheetah:qpos[1:]+qvel", 1.0),
+    "hopper": ("hopper", 11, 3, hopper_termination, "brax-hopper:qpos[1:]+clip(qvel,10)", 1.0),
+    "walker2d": ("walker2d", 17, 6, walker2d_termination, "brax-walker2d:qpos[1:]+clip(qvel,10)", 1.0),
+    "ant": ("ant", 27, 8, ant_termination, "brax-ant:qpos[2:]+qvel", 1.0),
+    "humanoid": ("humanoid", 45, 17, humanoid_termination, "brax-humanoid:qpos[2:]+qvel", 0.4),
 }
 
-for _name, (_brax, _obs, _act, _term, _layout) in _LOCOMOTION.items():
+for _name, (_brax, _obs, _act, _term, _layout, _scale) in _LOCOMOTION.items():
   registry.register(registry.EnvSpec(
       name=_name, make=functools.partial(_make, _brax, _obs), termination=_term,
-      observation_size=_obs, action_size=_act, episode_length=1000, observation_layout=_layout))
+      observation_size=_obs, action_size=_act, episode_length=1000, observation_layout=_layout,
+      action_scale=_scale))

@@ -42,6 +42,10 @@ class EnvSpec:
       and checked when they are loaded (a dataset of another layout is rejected).
     reports_success: evaluation also reports ``success_rate``, the fraction of episodes with
       return > 0 (sparse-reward tasks such as pointmaze, docs/algorithm.md §1.5 step 6).
+    action_scale: the original (gym) env's action bound. The policy acts in ``[-1, 1]``, which
+      the Brax env maps to its actuators' range (humanoid: ``ctrlrange`` ±0.4); SAC's
+      log-probability is that of the original's scaled action (pytorch_sac_pranz24's
+      ``log(action_scale·(1 − y²) + ε)``), so fixed-α soft targets match the original's.
   """
 
   name: str
@@ -53,6 +57,7 @@ class EnvSpec:
   backends: tuple[str, ...] = BACKENDS
   observation_layout: str = ""
   reports_success: bool = False
+  action_scale: float = 1.0
 
 
 _REGISTRY: dict[str, EnvSpec] = {}
