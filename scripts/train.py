@@ -13,8 +13,12 @@ checkpoints into ``--out``. Several ``--algo`` values train in one process, epoc
 each into ``--out/ENV-ALGO``; ``--resume`` of that parent folder continues them all. The runs, their
 dataset (a larger one than the preset's ν is used whole) and the training are
 ``lazyrl.run.launch``'s: a program calling it gets the same runs from the same inputs.
-``--budget-minutes`` stops before an epoch (a round) that would overrun it. Bad flags: one line on
-stderr, exit code 2.
+``--budget-minutes`` stops before an epoch (a round) that would overrun it. TensorBoard events go
+to ``--out/tb/seed-<k>/`` (``--no-tensorboard``: none); the progress bar counts real env steps and
+moves within an epoch (``--no-progress``: no bar). ``--resume DIR`` trains to the epoch count the
+run was started with (``--epochs N`` changes it). A seed whose epoch turns NaN / inf is frozen at
+its last good state while the others train on; the run then ends with exit code 3 naming it
+(``--stop-on-nonfinite``: stop the whole run at once). Bad flags: one line on stderr, exit code 2.
 """
 from __future__ import annotations
 
@@ -37,7 +41,8 @@ def build_parser():
   p.add_argument("--seed", type=int_at_least("--seed", 0), default=0, help="first seed; seeds are SEED..SEED+N-1")
   p.add_argument("--devices", type=int_at_least("--devices", 1),
                  help="devices to spread the seeds over (default: all local ones); must divide the seeds")
-  p.add_argument("--epochs", type=int_at_least("--epochs", 1), help="epochs to train (default: the paper's run length)")
+  p.add_argument("--epochs", type=int_at_least("--epochs", 1),
+                 help="epochs to train (default: the paper's run length; on --resume, the run's own)")
   p.add_argument("--exploration", help="exploration dataset file, or ENV[:SAMPLES] for a shipped default")
   p.add_argument("--out", help="run directory (default runs/ENV-ALGO-TIME)")
   p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its latest checkpoint")
@@ -49,7 +54,11 @@ def build_parser():
   p.add_argument("--budget-minutes", type=positive_float("--budget-minutes"),
                  help="stop before an epoch (a round of every run) that would end more than this many "
                       "minutes after train.py started, judged by the previous one")
-  p.add_argument("--no-progress", action="store_true", help="no progress bar")
+  p.add_argument("--no-progress", action="store_true",
+                 help="no progress bar (nor the in-epoch progress reports that move it)")
+  p.add_argument("--no-tensorboard", action="store_true", help="write no TensorBoard events (tb/)")
+  p.add_argument("--stop-on-nonfinite", action="store_true",
+                 help="stop the whole run at the first NaN / inf (default: freeze only that seed)")
   p.add_argument("--compile-cache", metavar="DIR",
                  help="JAX's persistent compilation cache (default $LAZYRL_COMPILE_CACHE or "
                       "~/.cache/lazyrl/jax-compile; 'off' disables): a rerun of a config skips its compile")
@@ -83,6 +92,9 @@ def main(argv=None) -> int:
                              out=args.out)
     out, seeds = plan.out, plan.seeds
     devices = sharding.device_count(args.devices, len(seeds))
+    note = launch.cpu_note(plan)
+    if note:
+      print(note, file=sys.stderr)
     plan, exploration = launch.load_dataset(plan, args.exploration)
     epochs = args.epochs or plan.epochs
     print(f"lazyrl: {', '.join(c.algo for c in plan.configs)} on {plan.env} ({plan.configs[0].backend}), "
@@ -90,13 +102,15 @@ def main(argv=None) -> int:
           f"-> {out}", file=sys.stderr)
     # the budget counts from train.py's start (imports, dataset and init included)
     budget_s = None if args.budget_minutes is None else 60.0 * args.budget_minutes - (time.perf_counter() - t_start)
-    launch.train(plan, exploration, epochs, overwrite=args.overwrite, devices=devices,
-                 progress=not args.no_progress, checkpoint_every=args.checkpoint_every, budget_s=budget_s)
+    launch.train(plan, exploration, args.epochs, overwrite=args.overwrite, devices=devices,
+                 progress=not args.no_progress, checkpoint_every=args.checkpoint_every, budget_s=budget_s,
+                 tensorboard=not args.no_tensorboard, stop_on_nonfinite=args.stop_on_nonfinite)
   except LazyRLError as e:
     print(f"train.py: error: {e}", file=sys.stderr)
     return 2
   except runner.NumericalFault as e:
-    print(f"train.py: error: {e}; the last good checkpoint is kept in {out}", file=sys.stderr)
+    kept = "their last good state is in the checkpoints" if e.frozen else "the last good checkpoint is kept"
+    print(f"train.py: error: {e}; {kept} in {out}", file=sys.stderr)
     return 3
   except KeyboardInterrupt:
     print("train.py: interrupted; resume with --resume", file=sys.stderr)

@@ -134,10 +134,12 @@ class Config:
   # Diagnostics.
   check_finite: bool = True             # flag NaN/inf in losses, parameters and predictions
   # Testing aid (never set in real runs): at epoch ``inject_nonfinite_epoch`` (0-based; -1 = off),
-  # lamps_step makes ``inject_nonfinite_quantity`` (one of NONFINITE_QUANTITIES) NaN
+  # lamps_step makes ``inject_nonfinite_quantity`` (one of NONFINITE_QUANTITIES) NaN, in the seed at
+  # index ``inject_nonfinite_seed`` of the vmapped batch (-1: every seed)
   # (lazyrl.engine.numerics.inject).
   inject_nonfinite_epoch: int = -1
   inject_nonfinite_quantity: str = "model_loss"
+  inject_nonfinite_seed: int = -1
   # PDAM terms (paper Lemma 4.1, lazyrl.engine.pdam) estimated at every epoch end.
   pdam_diagnostics: bool = True
   pdam_batch_size: int = 1024           # rows of ν and of the learner's real data per estimate
@@ -270,15 +272,16 @@ _ENV = {
     # conf/overrides/mbpo_inv_pendulum.yaml / mbpo_pusher.yaml (model: its gaussian_mlp_ensemble,
     # 7 x 4 x 200, our defaults), changed only where marked. inverted_double_pendulum and reacher
     # have no mbrl-lib MBPO config: they take the values of their closest relative, as marked.
-    "inverted_pendulum": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(1, 15, 1, 1),
-                              sac_target_update_interval=1, sac_automatic_entropy_tuning=True,
-                              sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4,
+    # inverted_pendulum: the yaml's fixed α = 0.3 without entropy tuning (its target entropy unused).
+    "inverted_pendulum": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
+                              sac_target_update_interval=1, sac_automatic_entropy_tuning=False,
+                              sac_alpha=0.3, sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4,
                               epoch_length=250, episode_length=1000),
     # As inverted_pendulum (same cart-pole family, 1000-step episodes, a termination rule).
-    "inverted_double_pendulum": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(1, 15, 1, 1),
-                                     sac_target_update_interval=1, sac_automatic_entropy_tuning=True,
-                                     sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4,
-                                     epoch_length=250, episode_length=1000),
+    "inverted_double_pendulum": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
+                                     sac_target_update_interval=1, sac_automatic_entropy_tuning=False,
+                                     sac_alpha=0.3, sac_target_entropy=-1.0, sac_hidden_size=256,
+                                     sac_lr=3e-4, epoch_length=250, episode_length=1000),
     # pusher: epoch_length 100 (mbrl-lib: 150 = its trial_length on its own pets_pusher env): one
     # epoch is one episode of gym's Pusher (100 steps, which Brax's pusher follows).
     "pusher": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
@@ -436,6 +439,8 @@ def validate(config: Config) -> Config:
   need(c.model_min_logvar < c.model_max_logvar, "model_min_logvar must be < model_max_logvar")
   need(c.inject_nonfinite_epoch >= -1,
        f"inject_nonfinite_epoch must be -1 (off) or an epoch >= 0, got {c.inject_nonfinite_epoch!r}")
+  need(c.inject_nonfinite_seed >= -1,
+       f"inject_nonfinite_seed must be -1 (every seed) or a seed index >= 0, got {c.inject_nonfinite_seed!r}")
   need(c.inject_nonfinite_quantity in NONFINITE_QUANTITIES,
        f"inject_nonfinite_quantity {c.inject_nonfinite_quantity!r} is invalid; valid choices: "
        f"{', '.join(NONFINITE_QUANTITIES)}")

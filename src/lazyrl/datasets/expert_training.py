@@ -49,9 +49,8 @@ PPO_HPARAMS: dict[str, dict[str, Any]] = {
                      num_updates_per_batch=4, discounting=0.97, entropy_cost=1e-3, num_envs=2048,
                      batch_size=1024, num_minibatches=16),
     # Small tasks (lazyrl.envs.small, docs/small_tasks.md): the colab's settings of the same Brax
-    # envs, except reacher's action_repeat (4 there; 1 here, lazyrl's env) and the episode length of
-    # reacher and pusher (lazyrl's gym time limits, 50 and 100). Their CPU experts used smaller
-    # batches (``--ppo-overrides``, results/experts_small/README.md).
+    # envs, except reacher's action_repeat (4 there; 1 here, as for every expert). Their CPU experts
+    # used smaller batches (``--ppo-overrides``, results/experts_small/README.md).
     "inverted_pendulum": dict(_COMMON, num_timesteps=2_000_000, reward_scaling=10.0, unroll_length=5,
                               num_updates_per_batch=4, discounting=0.97, entropy_cost=1e-2,
                               num_envs=2048, batch_size=1024),
@@ -60,10 +59,10 @@ PPO_HPARAMS: dict[str, dict[str, Any]] = {
                                      entropy_cost=1e-2, num_envs=2048, batch_size=1024),
     "reacher": dict(_COMMON, num_timesteps=50_000_000, reward_scaling=5.0, unroll_length=50,
                     num_updates_per_batch=8, discounting=0.95, entropy_cost=1e-3, num_envs=2048,
-                    batch_size=256, episode_length=50),
+                    batch_size=256),
     "pusher": dict(_COMMON, num_timesteps=50_000_000, reward_scaling=5.0, unroll_length=30,
                    num_minibatches=16, num_updates_per_batch=8, discounting=0.95, entropy_cost=1e-2,
-                   num_envs=2048, batch_size=512, episode_length=100),
+                   num_envs=2048, batch_size=512),
 }
 # Brax SAC hyperparameters per env. hopper and walker2d are Brax's training-colab SAC settings
 # (notebooks/training.ipynb); the colab trains the other three with PPO, so their SAC presets are

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lazyrl.datasets.format import Exploration
-from lazyrl.engine import mm, model_fit, numerics, pdam, replay, rollouts, sac
+from lazyrl.engine import mm, model_fit, numerics, pdam, progress, replay, rollouts, sac
 from lazyrl.engine.networks import Networks
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
@@ -329,7 +329,7 @@ def _count_model_work(config, work: Metrics, fitted: jax.Array, state: TrainingS
 
 
 @at_config_precision
-def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
+def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[TrainingState, Metrics]:
   """Exactly one training epoch (docs/algorithm.md §1.5 loop body), then evaluation: the epoch of every
   algorithm (``lamps``, ``lamps-mm``, ``mbpo``, ``mbpo-sysid``, ``mbpo-sysid-2x``; the module
   docstring says how they differ).
@@ -344,6 +344,9 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   shifted by 8 those found first; :func:`lazyrl.engine.numerics.fault_names`); with
   ``pdam_diagnostics`` the ``pdam_*`` terms (:mod:`lazyrl.engine.pdam`), for LAMPS-MM
   ``model_extra_loss`` (the weighted value-moment loss of the last fit).
+
+  ``progress_every`` (static; 0: off) reports the real steps done to the host every that many
+  steps (:mod:`lazyrl.engine.progress`), for progress bars; it changes no number.
   """
   TRACE_COUNT["lamps_step"] += 1
   c = components(config)
@@ -362,6 +365,7 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
     state = maybe(due, functools.partial(_fit_and_rollout, config), state)
     work = _count_model_work(config, work, due, state)
     state, acc = _sac_updates(config, state, acc)
+    progress.report(progress_every, i)
     return (state.replace(env_steps=state.env_steps + 1), acc, work), None
 
   acc0 = {k: jnp.float32(0) for k in SAC_METRICS} | {"alpha": state.sac.alpha, "updates": jnp.int32(0)}
@@ -404,19 +408,21 @@ def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   return state.replace(key=key, epoch=state.epoch + 1), metrics
 
 
-def lamps_step_seeds(config, states: TrainingState) -> tuple[TrainingState, Metrics]:
+def lamps_step_seeds(config, states: TrainingState, progress_every: int = 0) -> tuple[TrainingState, Metrics]:
   """``jax.vmap(lamps_step, in_axes=(None, 0))`` for seeds that share one clock (the runner's case).
 
   Every seed of a run is at the same epoch, so the epoch counter is taken from seed 0 and passed
   unbatched: the rollout length and the rollout-buffer capacity become unbatched too, and the
   branched-rollout loop runs as a plain loop. (With a batched trip count, ``vmap`` turns a loop
   into a ``while`` that selects between the new and the old carry on every trip, i.e. copies the
-  whole rollout buffer.) Same numbers as the plain vmap; the states' layout is unchanged.
+  whole rollout buffer.) Same numbers as the plain vmap; the states' layout is unchanged. The seed
+  axis is named ``numerics.SEED_AXIS`` (the testing aid's ``inject_nonfinite_seed`` reads it).
+  ``progress_every``: see :func:`lamps_step`.
   """
   def one(state, epoch):
-    return lamps_step(config, state.replace(epoch=epoch))
+    return lamps_step(config, state.replace(epoch=epoch), progress_every)
 
-  return jax.vmap(one, in_axes=(0, None))(states, states.epoch[0])
+  return jax.vmap(one, in_axes=(0, None), axis_name=numerics.SEED_AXIS)(states, states.epoch[0])
 
 
 @at_config_precision

@@ -15,8 +15,11 @@ mean SAC losses, entropy and batch reward with the final α, ``actor_params``, `
 (with the target critic), ``eval_return``.
 
 Testing aid (never set in real runs): ``inject_nonfinite_epoch`` / ``inject_nonfinite_quantity``
-make one quantity NaN at one epoch (:func:`inject`, through :func:`check`); the default epoch -1
-adds nothing to the compiled program. The fitted ensemble and, for ``model_predictions``, the
+make one quantity NaN at one epoch (:func:`inject`, through :func:`check`), in every seed or, with
+``inject_nonfinite_seed=i``, in the seed at index i of the vmapped batch
+(:func:`lazyrl.engine.mbrl.lamps_step_seeds` names its axis :data:`SEED_AXIS`; with seeds spread
+over devices, the index within each device's seeds; a lone ``lamps_step`` is index 0); the
+default epoch -1 adds nothing to the compiled program. The fitted ensemble and, for ``model_predictions``, the
 rollout start states get theirs before the rollouts use them, so NaN inputs give NaN predictions.
 """
 from __future__ import annotations
@@ -27,6 +30,8 @@ import jax.numpy as jnp
 from lazyrl.config import NONFINITE_QUANTITIES
 from lazyrl.util.jax_utils import all_finite
 
+SEED_AXIS = "seed"  # the name of the seed axis of lamps_step_seeds' vmap
+
 
 def fault_names(mask: int, first: bool = False) -> list[str]:
   """The quantities set in a ``nonfinite`` metric value (``first``: those found first)."""
@@ -36,7 +41,8 @@ def fault_names(mask: int, first: bool = False) -> list[str]:
 
 def inject(config, state, quantity: str, tree):
   """Testing aid: ``tree`` with NaN in every float leaf if ``config`` injects ``quantity`` into this
-  epoch of ``state`` (``inject_nonfinite_quantity`` at ``inject_nonfinite_epoch``), else ``tree``.
+  epoch of ``state`` (``inject_nonfinite_quantity`` at ``inject_nonfinite_epoch``, in the seed
+  ``inject_nonfinite_seed`` or, -1, every seed), else ``tree``.
 
   With the default epoch -1, or another quantity, this returns ``tree`` itself and adds nothing
   to the compiled program. Idempotent (NaN stays NaN), so :func:`check` may see a quantity again.
@@ -44,6 +50,12 @@ def inject(config, state, quantity: str, tree):
   if config.inject_nonfinite_epoch < 0 or config.inject_nonfinite_quantity != quantity:
     return tree
   hit = state.epoch == config.inject_nonfinite_epoch
+  if config.inject_nonfinite_seed >= 0:
+    try:
+      index = jax.lax.axis_index(SEED_AXIS)
+    except NameError:  # not under lamps_step_seeds' vmap: one seed, index 0
+      index = 0
+    hit = hit & (index == config.inject_nonfinite_seed)
   return jax.tree.map(lambda v: jnp.where(hit, jnp.nan, v) if jnp.issubdtype(v.dtype, jnp.inexact) else v,
                       tree)
 

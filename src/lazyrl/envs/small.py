@@ -36,7 +36,8 @@ Backends: all four of Brax's (``mjx``, ``generalized``, ``positional``, ``spring
 ``positional`` / ``spring`` Brax itself changes the timestep and ``n_frames`` (and the reacher /
 pusher gears), so only ``mjx`` and ``generalized`` run the MuJoCo model as written.
 
-Exploration data without an expert (until Brax-trained experts ship for these envs):
+Exploration data: ``inverted_pendulum``'s default ν comes from its shipped Brax-PPO expert, as
+for the paper's tasks (docs/small_tasks.md). Without an expert (the other three, until theirs ship):
 :func:`lqr_policy` is an LQR controller for the two pendulums, from a finite-difference
 linearisation of the real env's own step about the upright equilibrium (nothing hand-tuned), and
 :func:`rollout_dataset` rolls a policy out in the real env (with Gaussian action noise) into the

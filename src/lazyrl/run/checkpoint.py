@@ -181,3 +181,34 @@ def restore(directory: str, like: Any, epoch: int | None = None,
   full = [jax.device_put(a, x.sharding) if p else _uncommitted(a)
           for a, x, p in zip(full, leaves, jax.tree.leaves(placed))]
   return jax.tree.unflatten(treedef, full), meta
+
+
+def restore_seed(directory: str, like: Any, index: int, epoch: int | None = None) -> Any:
+  """Seed ``index`` of a checkpointed (seed-batched) state, on the host: numpy leaves (a PRNG key
+  leaf as a device key array). The arrays of the step are read into host memory, not onto a
+  device, and only the seed's slice is kept (``like``: as for :func:`restore`)."""
+  epoch = latest_epoch(directory) if epoch is None else epoch
+  if epoch is None:
+    raise CheckpointError(f"no complete checkpoint in {directory}")
+  leaves, treedef = jax.tree.flatten(like)
+  is_key = [jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) for x in leaves]
+  targets = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=jax.sharding.SingleDeviceSharding(jax.local_devices()[0]))
+             if k else np.empty(x.shape, x.dtype) for x, k in zip(leaves, is_key)]
+  abstract = _stored_leaves(targets)
+  mngr = _manager(directory)
+  try:
+    stored = mngr.restore(int(epoch), args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
+  except Exception as e:  # damaged files or another structure
+    raise CheckpointError(
+        f"checkpoint {epoch} in {directory} does not match this config's state ({type(e).__name__})") from None
+  finally:
+    mngr.close()
+  out = []
+  for i, (x, k) in enumerate(zip(leaves, is_key)):
+    a = stored.pop(str(i), None)
+    if a is None:
+      a = np.zeros(x.shape[1:], x.dtype) if not k else None
+      out.append(a)
+    else:
+      out.append(a[index] if k else np.array(np.asarray(a)[index]))
+  return jax.tree.unflatten(treedef, out)

@@ -46,6 +46,7 @@ class Launch:
   dirs: tuple[str, ...]
   resume: bool = False
   sized: bool = False
+  recorded_epochs: int | None = None
 
   @property
   def env(self) -> str:
@@ -53,7 +54,10 @@ class Launch:
 
   @property
   def epochs(self) -> int:
-    """The default run length: the longest of the configs' paper run lengths."""
+    """The default run length: for runs to resume, the one they were started with (recorded in
+    their ``config.json``); else the longest of the configs' paper run lengths."""
+    if self.recorded_epochs is not None:
+      return self.recorded_epochs
     return max(c.num_epochs for c in self.configs)
 
   @property
@@ -87,7 +91,8 @@ def new_runs(env: str, algos: Sequence[str] = ("lamps",), seeds: Sequence[int] =
 def resume_runs(path: str, env: str | None = None) -> Launch:
   """The runs in ``path`` (a run directory, or a folder of runs) to continue from their checkpoints.
 
-  They must share the env and the seeds (and match ``env`` when given).
+  They must share the env and the seeds (and match ``env`` when given). The launch's
+  :attr:`Launch.epochs` is the run length they were started with (the longest, if they differ).
   """
   dirs = runner.run_dirs(path)
   records = [runner.read_run(d) for d in dirs]
@@ -99,7 +104,9 @@ def resume_runs(path: str, env: str | None = None) -> Launch:
   if env and env not in envs:
     raise LazyRLError(f"--env {env} conflicts with the run in {path} (env {configs[0].env})")
   out = dirs[0] if len(dirs) == 1 else path
-  return Launch(configs, tuple(int(s) for s in seeds), out, tuple(dirs), resume=True, sized=False)
+  recorded = [int(r.get("epochs", r["config_obj"].num_epochs)) for r in records]
+  return Launch(configs, tuple(int(s) for s in seeds), out, tuple(dirs), resume=True, sized=False,
+                recorded_epochs=max(recorded))
 
 
 def expert_size_from_dataset(config: Config, exploration: Exploration) -> Config:
@@ -137,21 +144,56 @@ def load_dataset(launch: Launch, source: str | os.PathLike | None = None) -> tup
   return launch, exploration
 
 
+LOCOMOTION = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid")
+SMALL_TASKS = ("inverted_pendulum", "inverted_double_pendulum", "reacher", "pusher")
+
+
+def cpu_note(launch: Launch) -> str | None:
+  """One line for a paper locomotion env when JAX has no accelerator (its default backend is the
+  CPU): how long an epoch takes there, and the small tasks (:mod:`lazyrl.envs.small`) to try."""
+  import jax  # pylint: disable=import-outside-toplevel
+  if launch.env not in LOCOMOTION or jax.default_backend() != "cpu":
+    return None
+  return (f"lazyrl: JAX found no GPU: on a CPU one paper-config epoch takes minutes to half an hour per "
+          f"seed (2-core CPU: halfcheetah 7.5 min, ant 30 min; benchmarks/README.md); a task that "
+          f"learns in minutes on a CPU: --env {' / '.join(SMALL_TASKS)}")
+
+
 def make_runs(launch: Launch, exploration: Exploration | None, overwrite: bool = False,
-              devices: int | None = None) -> list[runner.Run]:
-  """A :class:`lazyrl.run.runner.Run` per config, ready to step (fresh, or restored if resuming)."""
+              devices: int | None = None, epochs: int | None = None, tensorboard: bool = True,
+              step_progress: bool = False, stop_on_nonfinite: bool = False) -> list[runner.Run]:
+  """A :class:`lazyrl.run.runner.Run` per config, ready to step (fresh, or restored if resuming).
+
+  ``epochs`` is the run length recorded in each run's ``config.json`` (default: for new runs the
+  config's, for resumed ones the recorded one); the other arguments are :class:`runner.Run`'s.
+  """
   return [runner.Run(c, launch.seeds, exploration if c.uses_exploration else None, d,
-                     resume=launch.resume, overwrite=overwrite, devices=devices)
+                     resume=launch.resume, overwrite=overwrite, devices=devices,
+                     epochs=epochs if epochs is not None or launch.resume else launch.epochs,
+                     tensorboard=tensorboard, step_progress=step_progress,
+                     stop_on_nonfinite=stop_on_nonfinite)
           for c, d in zip(launch.configs, launch.dirs)]
 
 
 def train(launch: Launch, exploration: Exploration | None, epochs: int | None = None,
           overwrite: bool = False, devices: int | None = None, progress: bool = True,
-          checkpoint_every: int = 1, budget_s: float | None = None) -> bool:
-  """Trains the launch's runs to ``epochs`` (default :attr:`Launch.epochs`), interleaved when
-  several (compiled first, one after another); True when every run reached it (see
-  :func:`lazyrl.run.runner.train_interleaved` for ``budget_s``)."""
-  runs = make_runs(launch, exploration, overwrite=overwrite, devices=devices)
-  return runner.train_interleaved(runs, launch.epochs if epochs is None else epochs, progress=progress,
-                                  checkpoint_every=checkpoint_every, budget_s=budget_s,
-                                  precompile=len(runs) > 1)
+          checkpoint_every: int = 1, budget_s: float | None = None, tensorboard: bool = True,
+          step_progress: bool | None = None, stop_on_nonfinite: bool = False) -> bool:
+  """Trains the launch's runs to ``epochs`` (default :attr:`Launch.epochs`: for resumed runs the
+  length they were started with; another ``epochs`` becomes their recorded length, with a line on
+  stderr), interleaved when several; the epochs are compiled first (a line on stderr before and
+  after). True when every run reached it (see :func:`lazyrl.run.runner.train_interleaved` for
+  ``budget_s``, ``progress`` and the exception a frozen seed raises at the end).
+  ``tensorboard``: TensorBoard events in each run's ``tb/``; ``step_progress`` (default:
+  ``progress``): the bar moves within an epoch; ``stop_on_nonfinite``: a NaN / inf stops the run at
+  once instead of freezing its seed.
+  """
+  if launch.resume and epochs is not None and epochs != launch.epochs:
+    print(f"lazyrl: --epochs {epochs} changes the run length of {launch.out} from the {launch.epochs} "
+          f"epochs it was started with (recorded in its config.json)", file=sys.stderr, flush=True)
+  target = launch.epochs if epochs is None else epochs
+  runs = make_runs(launch, exploration, overwrite=overwrite, devices=devices, epochs=target,
+                   tensorboard=tensorboard, step_progress=progress if step_progress is None else step_progress,
+                   stop_on_nonfinite=stop_on_nonfinite)
+  return runner.train_interleaved(runs, target, progress=progress, checkpoint_every=checkpoint_every,
+                                  budget_s=budget_s, precompile=True)

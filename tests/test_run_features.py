@@ -1,0 +1,202 @@
+"""What a run does around training: TensorBoard events, a diverging seed frozen alone, progress
+from inside the compiled epoch, and ``--resume`` to the epoch count the run was started with.
+
+The runs are ``scripts/train.py`` (its ``main`` in this process) on the tiny pointmaze config of
+``engine_helpers`` (the cheapest program), 3 seeds. "Equal" compares every ``metrics.csv`` cell
+except the wall-clock ``wall_s`` as text.
+"""
+import csv
+import importlib.util
+import json
+import os
+
+import jax
+import numpy as np
+import pytest
+
+import lazyrl
+from lazyrl.engine import progress
+from lazyrl.run import checkpoint, launch, runner
+from lazyrl.run import tensorboard as tb
+
+from engine_helpers import TINY, random_arrays, tiny_config
+
+_spec = importlib.util.spec_from_file_location(
+    "train_script_features", os.path.join(os.path.dirname(__file__), "..", "scripts", "train.py"))
+train_script = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(train_script)
+
+SEEDS = [0, 1, 2]
+INJECT = dict(inject_nonfinite_epoch=1, inject_nonfinite_quantity="model_predictions", inject_nonfinite_seed=1)
+
+
+def set_args(values):
+  out = []
+  for k, v in values.items():
+    out += ["--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}"]
+  return out
+
+
+def cli(argv, capsys):
+  try:
+    code = train_script.main(argv)
+  except SystemExit as e:
+    code = e.code
+  return code, capsys.readouterr().err.strip().splitlines()
+
+
+def csv_cells(path):
+  with open(path, newline="") as f:
+    return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
+
+
+@pytest.fixture(scope="module")
+def pm_file(tmp_path_factory):
+  p = tmp_path_factory.mktemp("data") / "pm.npz"
+  lazyrl.save_exploration(p, random_arrays("pointmaze"), {"env": "pointmaze", "source": "test"})
+  return str(p)
+
+
+@pytest.fixture(scope="module")
+def base_argv(pm_file):
+  return ["--env", "pointmaze", "--seeds", str(len(SEEDS)), "--exploration", pm_file, "--no-progress"] + set_args(TINY)
+
+
+@pytest.fixture(scope="module")
+def reference(base_argv, tmp_path_factory):
+  """An uninterrupted 4-epoch run; tests read it, never change it."""
+  out = str(tmp_path_factory.mktemp("runs") / "reference")
+  assert train_script.main(base_argv + ["--epochs", "4", "--out", out]) == 0
+  return out
+
+
+def test_tensorboard_holds_every_metric_of_metrics_csv(reference):
+  rows = csv_cells(os.path.join(reference, "metrics.csv"))
+  assert sorted(os.listdir(os.path.join(reference, "tb"))) == [f"seed-{s}" for s in SEEDS]
+  for seed in SEEDS:
+    d = tb.seed_dir(reference, seed)
+    scalars = tb.read_scalars(d)
+    mine = [r for r in rows if r["seed"] == str(seed)]
+    metrics = set(mine[0]) - {"seed", "env_steps"}  # env_steps is the x axis (real steps for LAMPS)
+    assert metrics <= set(scalars), sorted(metrics - set(scalars))
+    for name in metrics | {"wall_s"}:
+      got = scalars[name]
+      assert [s for s, _ in got] == [20, 40, 60, 80]  # one point per epoch, no step twice
+    for name in metrics:
+      want = [float(np.float32(float(r[name]))) for r in mine]
+      np.testing.assert_array_equal([v for _, v in scalars[name]], want, err_msg=name)
+    (step, text), = tb.read_text(d)["config"]
+    assert step == 0 and '"env": "pointmaze"' in text
+
+
+def test_a_diverging_seed_stops_only_itself(reference, base_argv, tmp_path, capsys):
+  """NaN predictions in seed 1 of 3 at epoch 1 of 3: seeds 0 and 2 train all epochs with the
+  uninjected run's metrics, seed 1 is frozen at its state after epoch 0, exit code 3 at the end."""
+  out = str(tmp_path / "faulty")
+  code, err = cli(base_argv + ["--epochs", "3", "--out", out] + set_args(INJECT), capsys)
+  assert code == 3, err
+  assert not any("Traceback" in line for line in err)
+  line = err[-1]
+  assert line.startswith("train.py: error: non-finite values (NaN/inf) in seed 1 at epoch 1: model_predictions")
+  assert "seed 1 frozen at the last good state" in line and "the other seeds trained to the end" in line
+  assert any(x.startswith("lazyrl: non-finite values (NaN/inf) in seed 1 at epoch 1") and "the other seeds go on" in x
+             for x in err[:-1])
+  rows = csv_cells(os.path.join(out, "metrics.csv"))
+  ref = csv_cells(os.path.join(reference, "metrics.csv"))
+  assert [(r["seed"], r["epoch"]) for r in rows] == [(str(s), str(e)) for e in range(3) for s in SEEDS]
+  for seed in ("0", "2"):
+    assert [r for r in rows if r["seed"] == seed] == [r for r in ref if r["seed"] == seed and r["epoch"] != "3"]
+  one = [r for r in rows if r["seed"] == "1"]
+  assert one[0] == [r for r in ref if r["seed"] == "1"][0] and one[0]["frozen"] == "0.0"
+  for r in one[1:]:  # frozen: its last good row again, with the fault's mask
+    assert r["frozen"] == "1.0" and float(r["nonfinite"]) > 0
+    assert {k: v for k, v in r.items() if k not in ("epoch", "frozen", "nonfinite")} == \
+        {k: v for k, v in one[0].items() if k not in ("epoch", "frozen", "nonfinite")}
+  # the final checkpoint holds seed 1 as it was after epoch 0 (all but the shared epoch counter)
+  cfg = tiny_config("pointmaze", "lamps", **INJECT)
+  ex = lazyrl.load_exploration(base_argv[base_argv.index("--exploration") + 1])
+  final = runner.final_state(cfg, SEEDS, ex, out)
+  after0, _ = runner.epoch_seeds(cfg, runner.init_seeds(cfg, runner.seed_keys(SEEDS), ex))
+  raw = lambda x: np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
+  for a, b in zip(jax.tree.leaves(final.replace(epoch=after0.epoch)), jax.tree.leaves(after0)):
+    np.testing.assert_array_equal(raw(a)[1], raw(b)[1])
+  assert np.asarray(final.epoch).tolist() == [3, 3, 3] and np.asarray(final.faults).tolist() == [0, 0, 0]
+  # TensorBoard: seed 1 stops at its last good step
+  assert [s for s, _ in tb.read_scalars(tb.seed_dir(out, 1))["eval_return"]] == [20]
+  assert [s for s, _ in tb.read_scalars(tb.seed_dir(out, 0))["eval_return"]] == [20, 40, 60]
+
+
+def test_resume_finishes_the_run_that_was_started(reference, base_argv, tmp_path, capsys, monkeypatch):
+  """Started with --epochs 4 and interrupted after its first epoch, ``--resume DIR`` trains to 4
+  epochs, with the metrics of the uninterrupted run; ``--epochs 5`` then changes the length."""
+  out = str(tmp_path / "run")
+  real_step = runner.Run.step
+
+  def interrupted(self, epochs, checkpoint_every=1):
+    if self.epoch == 1:
+      raise KeyboardInterrupt
+    return real_step(self, epochs, checkpoint_every)
+
+  monkeypatch.setattr(runner.Run, "step", interrupted)
+  code, err = cli(base_argv + ["--epochs", "4", "--out", out], capsys)
+  assert code == 130 and "resume with --resume" in err[-1]
+  assert runner.read_run(out)["epochs"] == 4
+  assert checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 1
+  monkeypatch.setattr(runner.Run, "step", real_step)
+  # a run recorded before a config field existed resumes with that field's default
+  path = os.path.join(out, runner.RUN_FILE)
+  with open(path) as f:
+    record = json.load(f)
+  del record["config"]["inject_nonfinite_seed"]
+  with open(path, "w") as f:
+    json.dump(record, f)
+
+  code, err = cli(["--resume", out, "--no-progress"], capsys)
+  assert code == 0, err
+  assert any("4 epochs" in x for x in err) and not any("changes the run length" in x for x in err)
+  assert csv_cells(os.path.join(out, "metrics.csv")) == csv_cells(os.path.join(reference, "metrics.csv"))
+  assert checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 4
+  for s in SEEDS:  # TensorBoard: both sessions, no step twice
+    assert [st for st, _ in tb.read_scalars(tb.seed_dir(out, s))["eval_return"]] == [20, 40, 60, 80]
+
+  code, err = cli(["--resume", out, "--epochs", "5", "--no-progress"], capsys)
+  assert code == 0, err
+  assert sum("--epochs 5 changes the run length" in x and "from the 4 epochs" in x for x in err) == 1
+  assert runner.read_run(out)["epochs"] == 5
+  assert {r["epoch"] for r in csv_cells(os.path.join(out, "metrics.csv"))} == {"0", "1", "2", "3", "4"}
+  code, err = cli(["--resume", out, "--no-progress"], capsys)  # done: nothing left to train
+  assert code == 0 and checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 5
+
+
+def test_progress_from_inside_the_epoch_changes_no_number(reference, pm_file, tmp_path):
+  """``step_progress``: the epoch reports its real steps every tenth of it; same numbers."""
+  cfg = tiny_config("pointmaze", "lamps")
+  ex = lazyrl.load_exploration(pm_file)
+  run = runner.Run(cfg, SEEDS, ex, str(tmp_path / "p"), epochs=2, step_progress=True, tensorboard=False)
+  heard = []
+  with progress.listen(heard.append):
+    run.precompile()
+    run.step(2)
+    first = list(heard)
+    run.step(2)
+  run.close()
+  every = runner.progress_every(cfg)
+  assert every == 2 and first == list(range(every, cfg.epoch_length + 1, every))
+  assert heard == first * 2
+  drop = lambda rows: [{k: repr(v) for k, v in r.items() if k != "wall_s"} for r in rows]
+  ref = csv_cells(os.path.join(reference, "metrics.csv"))
+  assert [{k: v for k, v in r.items() if k != "wall_s"} for r in drop(run.rows)] == \
+      [r for r in ref if r["epoch"] in ("0", "1")]
+
+
+def test_no_tensorboard_and_the_cpu_note(base_argv, tmp_path, capsys):
+  out = str(tmp_path / "quiet")
+  code, err = cli(base_argv + ["--epochs", "1", "--out", out, "--no-tensorboard"], capsys)
+  assert code == 0, err
+  assert not os.path.exists(os.path.join(out, "tb"))
+  assert err[1] == "lazyrl: compiling the epoch…" and err[2].startswith("lazyrl: compiled lamps on pointmaze (")
+  plan = launch.new_runs("hopper", ["lamps"], [0], out=str(tmp_path / "h"))
+  note = launch.cpu_note(plan)
+  if jax.default_backend() == "cpu":
+    assert "halfcheetah 7.5 min, ant 30 min" in note and "inverted_pendulum" in note and "reacher" in note
+  assert launch.cpu_note(launch.new_runs("pointmaze", ["lamps"], [0], out=str(tmp_path / "m"))) is None
