@@ -1,7 +1,9 @@
 """Tiny configs, synthetic exploration data and cached compiled programs shared by the tests."""
 from __future__ import annotations
 
+import csv
 import functools
+import json
 
 import jax
 import numpy as np
@@ -48,6 +50,20 @@ def memory_maps() -> int:
 
 single_init = jax.jit(lazyrl.init, static_argnums=0)
 single_step = jax.jit(lazyrl.lamps_step, static_argnums=0)
+
+
+def set_args(values: dict) -> list[str]:
+  """``--set KEY=VALUE`` flags for ``values`` (tuples as JSON lists)."""
+  out = []
+  for k, v in values.items():
+    out += ["--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}"]
+  return out
+
+
+def csv_cells(path) -> list[dict[str, str]]:
+  """metrics.csv as text cells, without the wall-clock column."""
+  with open(path, newline="") as f:
+    return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
 
 
 def run_main(main, argv, capsys) -> tuple[int, list[str]]:

@@ -18,7 +18,7 @@ import pytest
 h5py = pytest.importorskip("h5py", reason="the datasets extra (pip install 'lazyrl[datasets]')")
 
 import lazyrl  # noqa: E402
-from engine_helpers import TINY, run_main  # noqa: E402
+from engine_helpers import TINY, run_main, set_args  # noqa: E402
 from lazyrl.datasets import by_name, offline  # noqa: E402
 from lazyrl.datasets import format as fmt  # noqa: E402
 from lazyrl.datasets.format import KEYS  # noqa: E402
@@ -336,10 +336,6 @@ def _train_script():
   return mod
 
 
-def _tiny_sets():
-  return [x for k, v in TINY.items() for x in ("--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}")]
-
-
 def test_make_exploration_checks_foreign_data(tmp_path, capsys):
   spec = importlib.util.spec_from_file_location("make_exploration_offline",
                                                 os.path.join(ROOT, "scripts", "make_exploration.py"))
@@ -368,7 +364,7 @@ def test_train_py_with_a_bad_hdf5_file(damage, needle, tmp_path, capsys):
   path = tmp_path / "bad.hdf5"
   _write_d4rl(path, arrays)
   code, err = run_main(_train_script().main, ["--env", ENV, "--exploration", str(path), "--epochs", "1",
-                                              "--out", str(tmp_path / "run"), "--no-progress"] + _tiny_sets(), capsys)
+                                              "--out", str(tmp_path / "run"), "--no-progress"] + set_args(TINY), capsys)
   assert code == 2 and len(err) == 1 and needle in err[0] and err[0].startswith("train.py: error: "), err
 
 
@@ -377,7 +373,7 @@ def test_train_py_with_too_few_rows(tmp_path, capsys):
   _write_d4rl(tmp_path / "small.hdf5", arrays)
   code, err = run_main(_train_script().main, ["--env", ENV, "--exploration", str(tmp_path / "small.hdf5"),
                                               "--epochs", "1", "--out", str(tmp_path / "run"), "--no-progress",
-                                              "--compile-cache", "off"] + _tiny_sets(), capsys)
+                                              "--compile-cache", "off"] + set_args(TINY), capsys)
   assert code == 2 and "has 20 transitions but the config needs" in err[-1], err
   assert not any("Traceback" in line for line in err)
 
@@ -390,7 +386,7 @@ def test_train_py_trains_on_a_d4rl_hdf5_file(tmp_path, capsys):
   _write_d4rl(path, arrays)
   out = tmp_path / "run"
   code, err = run_main(_train_script().main, ["--env", ENV, "--seeds", "1", "--exploration", str(path), "--epochs", "1",
-                                              "--out", str(out), "--no-progress"] + _tiny_sets(), capsys)
+                                              "--out", str(out), "--no-progress"] + set_args(TINY), capsys)
   assert code == 0, err
   record = json.loads((out / "config.json").read_text())
   assert record["exploration"]["source"] == "d4rl-hdf5:maze.hdf5" and record["exploration"]["count"] == 76
@@ -405,7 +401,7 @@ def test_train_py_trains_on_a_minari_directory(tmp_path, capsys):
   out = tmp_path / "run"
   code, err = run_main(_train_script().main, ["--env", ENV, "--seeds", "1", "--exploration", root + "/",
                                               "--epochs", "1", "--out", str(out), "--no-progress"]
-                       + _tiny_sets(), capsys)
+                       + set_args(TINY), capsys)
   assert code == 0, err
   record = json.loads((out / "config.json").read_text())
   assert record["exploration"]["source"] == "minari:test/hand-v0" and record["exploration"]["count"] == 80

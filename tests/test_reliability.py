@@ -6,7 +6,6 @@ The uninterrupted reference and the bad-input cases call the CLI's ``main(argv)`
 only the kills need subprocesses. "Bitwise" compares every ``metrics.csv`` cell except ``wall_s``
 (wall-clock seconds) as text and every leaf of the final checkpointed state with ``==``.
 """
-import csv
 import errno
 import importlib.util
 import json
@@ -29,7 +28,7 @@ from lazyrl.engine import numerics
 from lazyrl.engine import replay
 from lazyrl.engine import model_fit, rollouts
 
-from engine_helpers import TINY, random_arrays, tiny_config
+from engine_helpers import TINY, csv_cells, random_arrays, run_main, set_args, tiny_config
 
 TRAIN = os.path.join(os.path.dirname(__file__), "..", "scripts", "train.py")
 _spec = importlib.util.spec_from_file_location("train_script_rel", TRAIN)
@@ -40,26 +39,9 @@ SEEDS = [0, 1, 2]
 EPOCHS = 3
 
 
-def set_args(values):
-  out = []
-  for k, v in values.items():
-    out += ["--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}"]
-  return out
-
-
 def cli(argv, capsys):
   """``train.py``'s main in this process: (exit code, stderr lines)."""
-  try:
-    code = train_script.main(argv)
-  except SystemExit as e:
-    code = e.code
-  return code, capsys.readouterr().err.strip().splitlines()
-
-
-def csv_cells(path):
-  """metrics.csv as text cells, without the wall-clock column."""
-  with open(path, newline="") as f:
-    return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
+  return run_main(train_script.main, argv, capsys)
 
 
 def snapshot(directory):

@@ -5,7 +5,6 @@ The runs are ``scripts/train.py`` (its ``main`` in this process) on the tiny poi
 ``engine_helpers`` (the cheapest program), 3 seeds. "Equal" compares every ``metrics.csv`` cell
 except the wall-clock ``wall_s`` as text.
 """
-import csv
 import importlib.util
 import json
 import os
@@ -19,7 +18,7 @@ from lazyrl.engine import progress
 from lazyrl.run import checkpoint, launch, runner
 from lazyrl.run import tensorboard as tb
 
-from engine_helpers import TINY, random_arrays, tiny_config
+from engine_helpers import TINY, csv_cells, random_arrays, run_main, set_args, tiny_config
 
 _spec = importlib.util.spec_from_file_location(
     "train_script_features", os.path.join(os.path.dirname(__file__), "..", "scripts", "train.py"))
@@ -30,24 +29,9 @@ SEEDS = [0, 1, 2]
 INJECT = dict(inject_nonfinite_epoch=1, inject_nonfinite_quantity="model_predictions", inject_nonfinite_seed=1)
 
 
-def set_args(values):
-  out = []
-  for k, v in values.items():
-    out += ["--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}"]
-  return out
-
-
 def cli(argv, capsys):
-  try:
-    code = train_script.main(argv)
-  except SystemExit as e:
-    code = e.code
-  return code, capsys.readouterr().err.strip().splitlines()
-
-
-def csv_cells(path):
-  with open(path, newline="") as f:
-    return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
+  """``train.py``'s main in this process: (exit code, stderr lines)."""
+  return run_main(train_script.main, argv, capsys)
 
 
 @pytest.fixture(scope="module")

@@ -245,6 +245,17 @@ class Config:
 
 
 # ---- presets (docs/algorithm.md §1.2) --------------------------------------------------------------------
+# The small tasks' shared rows (lazyrl.envs.small; see _ENV below for their provenance).
+_PENDULUM = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
+                 sac_target_update_interval=1, sac_automatic_entropy_tuning=False, sac_alpha=0.3,
+                 sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4, epoch_length=250,
+                 episode_length=1000)
+_MANIPULATOR = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
+                    sac_target_entropy=-0.05, sac_hidden_size=256, sac_lr=3e-4)
+# Small tasks' (num_steps, rollouts, updates), the same for every algorithm (no mbrl-lib SysID config).
+_SMALL_RUNS = {"inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
+               "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
 # Per env: values shared by every algorithm.
 _ENV = {
     "halfcheetah": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
@@ -273,26 +284,14 @@ _ENV = {
     # 7 x 4 x 200, our defaults), changed only where marked. inverted_double_pendulum and reacher
     # have no mbrl-lib MBPO config: they take the values of their closest relative, as marked.
     # inverted_pendulum: the yaml's fixed α = 0.3 without entropy tuning (its target entropy unused).
-    "inverted_pendulum": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
-                              sac_target_update_interval=1, sac_automatic_entropy_tuning=False,
-                              sac_alpha=0.3, sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4,
-                              epoch_length=250, episode_length=1000),
+    "inverted_pendulum": _PENDULUM,
     # As inverted_pendulum (same cart-pole family, 1000-step episodes, a termination rule).
-    "inverted_double_pendulum": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
-                                     sac_target_update_interval=1, sac_automatic_entropy_tuning=False,
-                                     sac_alpha=0.3, sac_target_entropy=-1.0, sac_hidden_size=256,
-                                     sac_lr=3e-4, epoch_length=250, episode_length=1000),
+    "inverted_double_pendulum": _PENDULUM,
     # pusher: epoch_length 100 (mbrl-lib: 150 = its trial_length on its own pets_pusher env): one
     # epoch is one episode of gym's Pusher (100 steps, which Brax's pusher follows).
-    "pusher": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
-                   sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
-                   sac_target_entropy=-0.05, sac_hidden_size=256, sac_lr=3e-4,
-                   epoch_length=100, episode_length=100),
+    "pusher": dict(_MANIPULATOR, epoch_length=100, episode_length=100),
     # reacher: as pusher (manipulator, no termination); one epoch = one gym Reacher episode (50).
-    "reacher": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
-                    sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
-                    sac_target_entropy=-0.05, sac_hidden_size=256, sac_lr=3e-4,
-                    epoch_length=50, episode_length=50),
+    "reacher": dict(_MANIPULATOR, epoch_length=50, episode_length=50),
 }
 # Per (env, algo): (num_steps, effective_model_rollouts_per_step, num_sac_updates_per_step).
 _LAMPS = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 100, 20),
@@ -301,24 +300,18 @@ _LAMPS = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 100, 20),
           # Small tasks: mbrl-lib's MBPO steps / rollouts / updates (inverted_pendulum 20000/400/10,
           # pusher 20000/400/20); double pendulum 50000 (as pendulum, more steps; not measured),
           # reacher 15000 (mbrl-lib's pets_reacher num_steps) with pusher's 400/20.
-          "inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
-          "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
+          **_SMALL_RUNS}
 _SYSID_PAPER = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 400, 40),
                 "walker2d": (150_000, 400, 20), "ant": (150_000, 400, 20),
-                "humanoid": (150_000, 400, 20), "pointmaze": (100_000, 400, 20),
-                "inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
-                "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
+                "humanoid": (150_000, 400, 20), "pointmaze": (100_000, 400, 20), **_SMALL_RUNS}
 _SYSID_REPO = {"halfcheetah": (150_000, 800, 20), "hopper": (150_000, 800, 30),
                "walker2d": (150_000, 800, 30), "ant": (150_000, 400, 20),
                "humanoid": (150_000, 1000, 40), "pointmaze": (100_000, 400, 20),
                # no checked-in sysid_<env>.yaml for the small tasks: the paper preset's values
-               "inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
-               "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
+               **_SMALL_RUNS}
 _MBPO = {"halfcheetah": (400_000, 400, 10), "hopper": (125_000, 400, 40),
          "walker2d": (300_000, 400, 20), "ant": (300_000, 400, 20),
-         "humanoid": (300_000, 400, 20), "pointmaze": (400_000, 400, 10),
-         "inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
-         "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
+         "humanoid": (300_000, 400, 20), "pointmaze": (400_000, 400, 10), **_SMALL_RUNS}
 # Algorithm-level values (conf/algorithm/*.yaml).
 _ALGO = {
     "lamps": dict(num_eval_episodes=5, initial_exploration_steps=1000),
