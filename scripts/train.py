@@ -93,9 +93,11 @@ def main(argv=None) -> int:
     out, seeds = plan.out, plan.seeds
     devices = sharding.device_count(args.devices, len(seeds))
     note = launch.cpu_note(plan)
-    if note:
+    if note and not args.exploration:  # before building a shipped dataset (a minute on a CPU)
       print(note, file=sys.stderr)
     plan, exploration = launch.load_dataset(plan, args.exploration)
+    if note and args.exploration:  # after a file was checked: a bad one gives its one line alone
+      print(note, file=sys.stderr)
     epochs = args.epochs or plan.epochs
     print(f"lazyrl: {', '.join(c.algo for c in plan.configs)} on {plan.env} ({plan.configs[0].backend}), "
           f"seeds {seeds[0]}..{seeds[-1]}, {epochs} epochs on {devices} device{'s' if devices > 1 else ''} "

@@ -276,9 +276,12 @@ class Run:
         states = init_states(self.keys, exploration)
       else:
         states, meta = checkpoint.restore(self.ckpt_dir, like, expect={"seeds": self.record["seeds"]})
-        if "config" in meta and config_from_dict(meta["config"]).to_dict() != self.record["config"]:
+        saved = config_from_dict(meta["config"]).to_dict() if "config" in meta else self.record["config"]
+        if saved != self.record["config"]:
+          fields = ", ".join(sorted(k for k in set(saved) | set(self.record["config"])
+                                    if saved.get(k) != self.record["config"].get(k)))
           raise CheckpointError(f"checkpoint {meta.get('epoch')} in {self.ckpt_dir} belongs to another run: "
-                                f"its config differs")
+                                f"its config differs ({fields})")
         self.epoch = int(meta["epoch"])
         self.rows = [dict(r, frozen=r.get("frozen", 0.0)) for r in meta["rows"]]
         self.faults = list(meta.get("faults", []))
