@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 import functools
 import json
+import os
 
 import jax
 import numpy as np
@@ -36,6 +37,13 @@ def random_arrays(env: str, n: int = 60, seed: int = 0) -> dict[str, np.ndarray]
 @functools.lru_cache(maxsize=None)
 def exploration(env: str = "halfcheetah", n: int = 60) -> lazyrl.Exploration:
   return from_arrays(random_arrays(env, n), {"env": env, "source": "random-test"})
+
+
+def exploration_file(directory, env: str) -> str:
+  """A ``.npz`` of :func:`random_arrays` for ``env`` in ``directory``; its path."""
+  p = os.path.join(directory, f"{env}.npz")
+  lazyrl.save_exploration(p, random_arrays(env), {"env": env, "source": "test"})
+  return p
 
 
 def memory_maps() -> int:

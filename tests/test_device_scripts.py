@@ -139,7 +139,7 @@ def test_every_tool_begins_with_its_usage_and_names_no_particular_machine(path):
   text = open(path).read()
   head = text.splitlines()[:3]
   assert any(line.startswith("# usage") for line in head), head
-  for pattern in (r"/work/", r"#\d", r"issue", r"device call", r"lent\b", r"this session",
+  for pattern in (r"/work/", r"#\d", r"issue", r"device call", r"lent\b", r"this\ssession",
                   r"scripts/(detached|device_site|interleaved_call|pointmaze_runs|train_experts_gpu)"):
     assert not re.search(pattern, text, re.I), (pattern, path)
 

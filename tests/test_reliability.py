@@ -28,7 +28,7 @@ from lazyrl.engine import numerics
 from lazyrl.engine import replay
 from lazyrl.engine import model_fit, rollouts
 
-from engine_helpers import TINY, csv_cells, random_arrays, run_main, set_args, tiny_config
+from engine_helpers import TINY, csv_cells, exploration_file, random_arrays, run_main, set_args, tiny_config
 
 TRAIN = os.path.join(os.path.dirname(__file__), "..", "scripts", "train.py")
 _spec = importlib.util.spec_from_file_location("train_script_rel", TRAIN)
@@ -65,9 +65,7 @@ def assert_same_states(a, b):
 
 @pytest.fixture(scope="module")
 def hc_file(tmp_path_factory):
-  p = tmp_path_factory.mktemp("data") / "hc.npz"
-  lazyrl.save_exploration(p, random_arrays("halfcheetah"), {"env": "halfcheetah", "source": "test"})
-  return str(p)
+  return exploration_file(tmp_path_factory.mktemp("data"), "halfcheetah")
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +101,7 @@ def test_same_config_and_seeds_give_bitwise_identical_runs(reference, base_argv,
 def _spawn(argv, log_path, **env_extra):
   env = dict(os.environ, **env_extra)
   cache = jax.config.jax_compilation_cache_dir
-  if cache:  # the subprocesses load the programs this session compiled
+  if cache:  # the subprocesses load the programs this test process compiled
     env.update(JAX_COMPILATION_CACHE_DIR=cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="2")
   log = open(log_path, "w")
   return subprocess.Popen([sys.executable, TRAIN, *argv], stdout=log, stderr=subprocess.STDOUT, env=env)

@@ -18,7 +18,7 @@ from lazyrl.engine import progress
 from lazyrl.run import checkpoint, launch, runner
 from lazyrl.run import tensorboard as tb
 
-from engine_helpers import TINY, csv_cells, random_arrays, run_main, set_args, tiny_config
+from engine_helpers import TINY, csv_cells, exploration_file, run_main, set_args, tiny_config
 
 _spec = importlib.util.spec_from_file_location(
     "train_script_features", os.path.join(os.path.dirname(__file__), "..", "scripts", "train.py"))
@@ -36,9 +36,7 @@ def cli(argv, capsys):
 
 @pytest.fixture(scope="module")
 def pm_file(tmp_path_factory):
-  p = tmp_path_factory.mktemp("data") / "pm.npz"
-  lazyrl.save_exploration(p, random_arrays("pointmaze"), {"env": "pointmaze", "source": "test"})
-  return str(p)
+  return exploration_file(tmp_path_factory.mktemp("data"), "pointmaze")
 
 
 @pytest.fixture(scope="module")
