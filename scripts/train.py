@@ -11,7 +11,8 @@ Writes ``config.json``, ``metrics.csv`` (a row per seed per epoch), ``curve.png`
 checkpoints into ``--out``. Several ``--algo`` values train in one process, epochs in turn
 (``lazyrl.run.runner.train_interleaved``: same epochs for every run, imports and dataset paid once),
 each into ``--out/ENV-ALGO``; ``--resume`` of that parent folder continues them all. The runs, their
-dataset (a larger one than the preset's ν is used whole) and the training are
+dataset (a shipped default rolled out per seed, ``--shared-exploration``: one for all; a larger one
+than the preset's ν is used whole) and the training are
 ``lazyrl.run.launch``'s: a program calling it gets the same runs from the same inputs.
 ``--budget-minutes`` stops before an epoch (a round) that would overrun it. TensorBoard events go
 to ``--out/tb/seed-<k>/`` (``--no-tensorboard``: none); the progress bar counts real env steps and
@@ -43,7 +44,10 @@ def build_parser():
                  help="devices to spread the seeds over (default: all local ones); must divide the seeds")
   p.add_argument("--epochs", type=int_at_least("--epochs", 1),
                  help="epochs to train (default: the paper's run length; on --resume, the run's own)")
-  p.add_argument("--exploration", help="exploration dataset file, or ENV[:SAMPLES] for a shipped default")
+  p.add_argument("--exploration", help="exploration dataset file (shared by every seed), or ENV[:SAMPLES] for "
+                                       "a shipped default (one per seed: seed s rolls out with seed s)")
+  p.add_argument("--shared-exploration", action="store_true",
+                 help="one default dataset (rolled out with seed 0) for every seed instead of one per seed")
   p.add_argument("--out", help="run directory (default runs/ENV-ALGO-TIME)")
   p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its latest checkpoint")
   p.add_argument("--backend", choices=BACKENDS, help="Brax physics backend (default mjx)")
@@ -81,6 +85,8 @@ def main(argv=None) -> int:
         raise LazyRLError(f"--compile-cache {args.compile_cache!r} exists and is not a directory")
     enable_compilation_cache(args.compile_cache)
     if args.resume:
+      if args.shared_exploration:
+        parser.error("--shared-exploration applies to new runs; a resumed run keeps the datasets it started with")
       plan = launch.resume_runs(args.resume, env=args.env)
     else:
       if not args.env:
@@ -89,7 +95,7 @@ def main(argv=None) -> int:
       if args.backend:
         overrides["backend"] = args.backend
       plan = launch.new_runs(args.env, args.algo, range(args.seed, args.seed + args.seeds), overrides,
-                             out=args.out)
+                             out=args.out, shared_exploration=args.shared_exploration)
     out, seeds = plan.out, plan.seeds
     devices = sharding.device_count(args.devices, len(seeds))
     note = launch.cpu_note(plan)

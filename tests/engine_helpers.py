@@ -60,6 +60,24 @@ single_init = jax.jit(lazyrl.init, static_argnums=0)
 single_step = jax.jit(lazyrl.lamps_step, static_argnums=0)
 
 
+def assert_epoch_traces(env: str, algo: str = "lamps", **overrides) -> dict:
+  """Traces (``jax.eval_shape``: no compile) init and one ``lamps_step`` of ``env``'s tiny config and
+  checks what an epoch keeps: the state's structure, shapes and dtypes, and scalar float metrics
+  (the common ones for every env, ``success_rate`` where the env reports it).
+  Returns the metrics' shapes."""
+  cfg = tiny_config(env, algo, **overrides)
+  ex = exploration(env)  # made outside the trace (it is cached)
+  state = jax.eval_shape(lambda k: lazyrl.init(cfg, k, ex), jax.random.key(0))
+  after, metrics = jax.eval_shape(lambda s: lazyrl.lamps_step(cfg, s), state)
+  assert jax.tree.structure(after) == jax.tree.structure(state)
+  assert [(x.shape, x.dtype) for x in jax.tree.leaves(after)] == [(x.shape, x.dtype) for x in jax.tree.leaves(state)]
+  assert all(m.shape == () and jax.numpy.issubdtype(m.dtype, jax.numpy.floating) for m in metrics.values()), metrics
+  for k in ("env_steps", "sac_updates", "eval_return", "critic_loss", "actor_loss", "model_loss"):
+    assert k in metrics, k
+  assert ("success_rate" in metrics) == registry.get_env_spec(env).reports_success
+  return metrics
+
+
 def set_args(values: dict) -> list[str]:
   """``--set KEY=VALUE`` flags for ``values`` (tuples as JSON lists)."""
   out = []

@@ -25,18 +25,18 @@ REQUIRED = ("device", "env", "algo", "seeds", "epoch_s", "floor_s", "compile_s",
 @pytest.fixture(scope="module")
 def result(tmp_path_factory):
   out = tmp_path_factory.mktemp("bench")
-  argv = ["--env", "halfcheetah", "--seeds", "1", "--epochs", "1", "--warmup", "0",
+  argv = ["--env", "pointmaze", "--seeds", "1", "--epochs", "1", "--warmup", "0",
           "--exploration", "random", "--out", str(out), "--tag", "t"] + TINY_SET
   assert iteration_time.main(argv) == 0
   files = os.listdir(out)
-  assert files == ["iteration_halfcheetah_lamps_1seeds_cpu_t.json"]
+  assert files == ["iteration_pointmaze_lamps_1seeds_cpu_t.json"]
   with open(out / files[0]) as f:
     return json.load(f)
 
 
 def test_iteration_time_json_has_the_required_keys(result):
   assert set(REQUIRED) <= set(result)
-  assert result["device"] == "cpu" and result["env"] == "halfcheetah" and result["algo"] == "lamps"
+  assert result["device"] == "cpu" and result["env"] == "pointmaze" and result["algo"] == "lamps"
   assert result["seeds"] == 1 and result["devices"] == 1
   for k in ("epoch_s", "floor_s", "compile_s", "peak_memory_bytes"):
     assert result[k] > 0, k
@@ -60,7 +60,7 @@ def test_epoch_counts_follow_the_config(result):
   """The counts the floor multiplies: SAC updates from the schedule, env and eval steps from the
   config, model work from the fits the epoch actually ran."""
   (c,) = result["epoch_counts"]
-  config = tiny_config("halfcheetah", "lamps")
+  config = tiny_config("pointmaze", "lamps")
   epoch_length, per_step, interval = config.epoch_length, config.num_sac_updates_per_step, config.train_interval
   assert epoch_length % interval == 0
   assert c["sac_update"] == (epoch_length - (interval - 1)) * per_step  # no SAC update before the first fit
@@ -160,7 +160,7 @@ def test_iteration_time_records_an_out_of_memory_seed_count_and_goes_on(monkeypa
   import jax
   calls = []
 
-  def fake_bench(config, seeds, exploration, epochs, warmup, devices, with_floor):
+  def fake_bench(config, seeds, exploration, epochs, warmup, devices, with_floor, progress_every=0):
     calls.append((seeds, with_floor))
     if seeds == 20:
       raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 9.1GiB.")
@@ -197,7 +197,7 @@ def test_iteration_time_keeps_the_epoch_when_only_the_floor_runs_out_of_memory(m
       return states, {"eval_return": np.zeros(1)}
 
   monkeypatch.setattr(runner, "init_seeds", lambda config, keys, exploration: {"x": np.zeros(1)})
-  monkeypatch.setattr(runner, "compile_epoch", lambda config, states, mesh: FakeCompiled())
+  monkeypatch.setattr(runner, "compile_epoch", lambda config, states, mesh, progress_every=0: FakeCompiled())
   monkeypatch.setattr(iteration_time.floor, "epoch_counts", lambda config, metrics: {})
   monkeypatch.setattr(iteration_time, "peak_memory", lambda devices: 123)
 

@@ -48,6 +48,7 @@ def hc_file(tmp_path_factory):
     (["--env", "ant", "--set", "inject_nonfinite_epoch=-2"], "inject_nonfinite_epoch must be -1 (off)"),
     (["--env", "ant", "--exploration", "/nonexistent/file.npz"], "does not exist"),
     (["--resume", "/nonexistent/run"], "does not exist"),
+    (["--resume", "/nonexistent/run", "--shared-exploration"], "--shared-exploration applies to new runs"),
     (["--env", "ant", "--compile-cache", __file__], "exists and is not a directory"),
     (["--env", "ant", "--set", "mjx_solver=newton"], "mjx_solver 'newton' is invalid; valid choices: brax, fast"),
     (["--env", "ant", "--set", "matmul_precision=tf32"], "matmul_precision 'tf32' is invalid"),

@@ -1,4 +1,5 @@
-"""lamps_step on halfcheetah: vmap over seeds = single seeds, one trace, resume, every algorithm."""
+"""lamps_step: its counts on halfcheetah; vmap over seeds = single seeds, one trace, resume and every
+algorithm on pointmaze (the cheapest epoch to compile)."""
 import jax
 import numpy as np
 import pytest
@@ -71,9 +72,9 @@ def test_metrics_and_counts(lamps_cfg):
   assert float(m["rollout_length"]) == 2.0 and int(state.epoch) == 2
 
 
-def test_epoch_is_traced_once(lamps_cfg):
-  ex = exploration("halfcheetah")
-  cfg = tiny_config("halfcheetah", "lamps", sac_tau=0.01)  # a config no other test compiles
+def test_epoch_is_traced_once():
+  ex = exploration("pointmaze")
+  cfg = tiny_config("pointmaze", "lamps", sac_tau=0.01)  # a config no other test compiles
   before = mbrl.TRACE_COUNT["lamps_step"]
   state = single_init(cfg, jax.random.key(0), ex)
   for _ in range(4):  # the rollout length and SAC buffer capacity change across these epochs
@@ -82,8 +83,8 @@ def test_epoch_is_traced_once(lamps_cfg):
   assert float(m["rollout_length"]) == 3.0
 
 
-def test_resume_equals_uninterrupted_run(lamps_cfg, tmp_path):
-  ex = exploration("halfcheetah")
+def test_resume_equals_uninterrupted_run(tmp_path):
+  lamps_cfg, ex = tiny_config("pointmaze", "lamps"), exploration("pointmaze")
   full = runner.train(lamps_cfg, SEEDS, ex, str(tmp_path / "full"), epochs=3, progress=False)
   runner.train(lamps_cfg, SEEDS, ex, str(tmp_path / "part"), epochs=2, progress=False)
   resumed = runner.train(lamps_cfg, SEEDS, ex, str(tmp_path / "part"), epochs=3, resume=True, progress=False)
@@ -97,8 +98,8 @@ def test_resume_equals_uninterrupted_run(lamps_cfg, tmp_path):
 
 @pytest.mark.parametrize("algo", ["mbpo", "mbpo-sysid", "mbpo-sysid-2x"])
 def test_every_algorithm_runs_an_epoch(algo):
-  cfg = tiny_config("halfcheetah", algo)
-  ex = exploration("halfcheetah") if cfg.uses_exploration else None
+  cfg = tiny_config("pointmaze", algo)
+  ex = exploration("pointmaze") if cfg.uses_exploration else None
   state = single_init(cfg, jax.random.key(0), ex)
   if algo == "mbpo":  # no exploration data at all; 10 initial steps only
     assert int(state.model_data.size) == 10 and state.nu["obs"].shape[0] == 0

@@ -1,4 +1,4 @@
-"""Environments (docs/algorithm.md §1.1): layouts, termination functions, the fast MJX reset, one LAMPS epoch each."""
+"""Environments (docs/algorithm.md §1.1): layouts, termination functions, the fast MJX reset, one LAMPS epoch traced each (compiled and run for hopper and pointmaze)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,7 +7,7 @@ import pytest
 from lazyrl.envs import locomotion, registry
 from lazyrl.util.jax_utils import strong
 
-from engine_helpers import exploration, single_init, single_step, tiny_config
+from engine_helpers import assert_epoch_traces, exploration, single_init, single_step, tiny_config
 
 SIZES = {"halfcheetah": (17, 6), "hopper": (11, 3), "walker2d": (17, 6), "ant": (27, 8),
          "humanoid": (45, 17), "pointmaze": (4, 2)}
@@ -97,8 +97,15 @@ def test_fast_reset_gives_brax_trajectories():
     np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("name", ["hopper", "walker2d", "ant", "humanoid", "pointmaze"])
-def test_every_env_runs_a_lamps_epoch(name):
+@pytest.mark.parametrize("name", sorted(SIZES))
+def test_every_env_traces_a_lamps_epoch(name):
+  assert_epoch_traces(name, **({"episode_length": 15, "epoch_length": 20} if name == "pointmaze" else {}))
+
+
+# Compiled and run: a terminating locomotion env and the goal env (halfcheetah: tests/test_engine.py;
+# walker2d, ant and humanoid are traced above and compile in the benchmarks)
+@pytest.mark.parametrize("name", ["hopper", "pointmaze"])
+def test_env_runs_a_lamps_epoch(name):
   overrides = {"episode_length": 15, "epoch_length": 20} if name == "pointmaze" else {}
   cfg = tiny_config(name, "lamps", **overrides)
   state = single_init(cfg, jax.random.key(0), exploration(name))

@@ -202,8 +202,6 @@ def test_load_into_init(env, tmp_path):
   1000 initial MJX steps (about a minute of CPU per env, mostly compile), so by default only hopper
   runs; LAZYRL_SLOW_TESTS=1 runs every env."""
   import lazyrl  # pylint: disable=import-outside-toplevel
-  if not (hasattr(lazyrl, "init") and hasattr(lazyrl, "make_config")):
-    pytest.skip("lazyrl.init / lazyrl.make_config not written yet (engine)")
   if env != ENV and not SLOW:
     pytest.skip("set LAZYRL_SLOW_TESTS=1 to run lazyrl.init for every env (a minute of CPU each)")
   n = experts.default_samples(env) if env != "pointmaze" else 10000
@@ -212,7 +210,10 @@ def test_load_into_init(env, tmp_path):
   ex = by_name.load_exploration(str(path), env=env)
   config = lazyrl.make_config(env, algo="lamps")
   state = lazyrl.init(config, jax.random.key(0), ex)
-  assert state is not None
+  # the first rows of ν went into the model buffer, the initial real steps into both buffers
+  m, steps = config.exploration_to_model_buffer, config.initial_exploration_steps
+  assert int(state.model_data.size) == m + steps and int(state.real_data.size) == steps
+  np.testing.assert_array_equal(np.asarray(state.model_data.data["obs"][steps:steps + m]), np.asarray(ex.observations[:m]))
 
 
 @pytest.mark.skipif(not SLOW, reason="set LAZYRL_SLOW_TESTS=1 "

@@ -25,14 +25,14 @@ _spec.loader.exec_module(train_script)
 def separate(tmp_path_factory):
   """Each algorithm trained alone for 2 epochs with ``runner.train`` (the reference)."""
   out = tmp_path_factory.mktemp("separate")
-  ex = exploration("halfcheetah")
-  return {a: runner.train(tiny_config("halfcheetah", a), SEEDS, ex, str(out / a), epochs=2, progress=False)
+  ex = exploration("pointmaze")
+  return {a: runner.train(tiny_config("pointmaze", a), SEEDS, ex, str(out / a), epochs=2, progress=False)
           for a in ALGOS}
 
 
 def test_interleaved_equals_separate_runs(separate, tmp_path):
-  ex = exploration("halfcheetah")
-  runs = [runner.Run(tiny_config("halfcheetah", a), SEEDS, ex, str(tmp_path / a)) for a in ALGOS]
+  ex = exploration("pointmaze")
+  runs = [runner.Run(tiny_config("pointmaze", a), SEEDS, ex, str(tmp_path / a)) for a in ALGOS]
   assert runner.train_interleaved(runs, 2, progress=False) is True  # precompiled, in threads
   for a, run in zip(ALGOS, runs):
     assert run.epoch == 2
@@ -41,11 +41,11 @@ def test_interleaved_equals_separate_runs(separate, tmp_path):
 
 
 def test_budget_stops_every_run_at_the_same_epoch_and_resume_continues(separate, tmp_path):
-  ex = exploration("halfcheetah")
-  runs = [runner.Run(tiny_config("halfcheetah", a), SEEDS, ex, str(tmp_path / a)) for a in ALGOS]
+  ex = exploration("pointmaze")
+  runs = [runner.Run(tiny_config("pointmaze", a), SEEDS, ex, str(tmp_path / a)) for a in ALGOS]
   assert runner.train_interleaved(runs, 2, progress=False, budget_s=1e-9) is False  # one round, then stop
   assert [r.epoch for r in runs] == [1, 1]
-  resumed = [runner.Run(tiny_config("halfcheetah", a), SEEDS, ex, str(tmp_path / a), resume=True) for a in ALGOS]
+  resumed = [runner.Run(tiny_config("pointmaze", a), SEEDS, ex, str(tmp_path / a), resume=True) for a in ALGOS]
   assert [r.epoch for r in resumed] == [1, 1]  # checkpoint_every=1: epoch 1 was saved
   assert runner.train_interleaved(resumed, 2, progress=False) is True
   for a, run in zip(ALGOS, resumed):
@@ -54,17 +54,17 @@ def test_budget_stops_every_run_at_the_same_epoch_and_resume_continues(separate,
 
 def test_train_py_with_several_algorithms_and_resume_of_the_parent(separate, tmp_path, capsys):
   ex_file = tmp_path / "hc.npz"
-  lazyrl.save_exploration(ex_file, random_arrays("halfcheetah"), {"env": "halfcheetah", "source": "test"})
+  lazyrl.save_exploration(ex_file, random_arrays("pointmaze"), {"env": "pointmaze", "source": "test"})
   tiny = [x for k, v in TINY.items() for x in ("--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}")]
   out = tmp_path / "cmp"
-  argv = ["--env", "halfcheetah", "--algo", *ALGOS, "--seeds", "2", "--epochs", "1", "--exploration", str(ex_file),
+  argv = ["--env", "pointmaze", "--algo", *ALGOS, "--seeds", "2", "--epochs", "1", "--exploration", str(ex_file),
           "--out", str(out), "--no-progress", "--compile-cache", "off"] + tiny
   assert train_script.main(argv) == 0
-  assert sorted(os.listdir(out)) == [f"halfcheetah-{a}" for a in ALGOS]
+  assert sorted(os.listdir(out)) == [f"pointmaze-{a}" for a in ALGOS]
   assert "compare_runs.py" in capsys.readouterr().err
   assert train_script.main(["--resume", str(out), "--epochs", "2", "--no-progress", "--compile-cache", "off"]) == 0
   for a in ALGOS:
-    assert drop(lzlog.read_csv(str(out / f"halfcheetah-{a}" / "metrics.csv"))) == drop(separate[a])
+    assert drop(lzlog.read_csv(str(out / f"pointmaze-{a}" / "metrics.csv"))) == drop(separate[a])
 
 
 @pytest.mark.parametrize("argv,needle", [

@@ -1,7 +1,8 @@
-"""Reliability (issue 7): SIGKILL and resume, determinism, numerical faults, damaged run files.
+"""Reliability: SIGKILL and resume, determinism, numerical faults, damaged run files.
 
-The runs are ``scripts/train.py`` on the tiny halfcheetah config of ``engine_helpers`` (3 seeds,
-3 epochs: the program ``test_engine`` compiles, shared through the persistent compilation cache).
+The runs are ``scripts/train.py`` on the tiny pointmaze config of ``engine_helpers`` (3 seeds,
+3 epochs; pointmaze's is the cheapest epoch to compile; the subprocesses load it from the
+persistent compilation cache).
 The uninterrupted reference and the bad-input cases call the CLI's ``main(argv)`` in this process;
 only the kills need subprocesses. "Bitwise" compares every ``metrics.csv`` cell except ``wall_s``
 (wall-clock seconds) as text and every leaf of the final checkpointed state with ``==``.
@@ -64,14 +65,14 @@ def assert_same_states(a, b):
 
 
 @pytest.fixture(scope="module")
-def hc_file(tmp_path_factory):
-  return exploration_file(tmp_path_factory.mktemp("data"), "halfcheetah")
+def ex_file(tmp_path_factory):
+  return exploration_file(tmp_path_factory.mktemp("data"), "pointmaze")
 
 
 @pytest.fixture(scope="module")
-def base_argv(hc_file):
-  return (["--env", "halfcheetah", "--seeds", str(len(SEEDS)), "--epochs", str(EPOCHS), "--exploration",
-           hc_file, "--no-progress"] + set_args(TINY))
+def base_argv(ex_file):
+  return (["--env", "pointmaze", "--seeds", str(len(SEEDS)), "--epochs", str(EPOCHS), "--exploration",
+           ex_file, "--no-progress"] + set_args(TINY))
 
 
 @pytest.fixture(scope="module")
@@ -84,15 +85,15 @@ def reference(base_argv, tmp_path_factory):
 
 
 def test_cli_config_is_the_tiny_engine_config(reference):
-  assert runner.read_run(reference)["config_obj"] == tiny_config("halfcheetah", "lamps")
+  assert runner.read_run(reference)["config_obj"] == tiny_config("pointmaze", "lamps")
 
 
-def test_same_config_and_seeds_give_bitwise_identical_runs(reference, base_argv, tmp_path, hc_file):
+def test_same_config_and_seeds_give_bitwise_identical_runs(reference, base_argv, tmp_path, ex_file):
   """Determinism on CPU: a second run from scratch equals the first, metrics and state."""
   out = str(tmp_path / "again")
   assert train_script.main(base_argv + ["--out", out]) == 0
   assert csv_cells(os.path.join(out, "metrics.csv")) == csv_cells(os.path.join(reference, "metrics.csv"))
-  cfg, ex = tiny_config("halfcheetah", "lamps"), lazyrl.load_exploration(hc_file)
+  cfg, ex = tiny_config("pointmaze", "lamps"), lazyrl.load_exploration(ex_file)
   assert_same_states(runner.final_state(cfg, SEEDS, ex, out), runner.final_state(cfg, SEEDS, ex, reference))
 
 
@@ -122,7 +123,7 @@ def _kill_when(proc, cond, log_path, timeout=900.0):
   assert proc.returncode == -signal.SIGKILL
 
 
-def test_sigkill_mid_epoch_and_mid_checkpoint_then_resume_is_bitwise(reference, base_argv, hc_file, tmp_path):
+def test_sigkill_mid_epoch_and_mid_checkpoint_then_resume_is_bitwise(reference, base_argv, ex_file, tmp_path):
   """SIGKILL inside epoch 1, resume, SIGKILL inside the write of checkpoint 2, resume to the end:
   metrics.csv and the final state equal the uninterrupted run's."""
   out = tmp_path / "run"
@@ -154,7 +155,7 @@ def test_sigkill_mid_epoch_and_mid_checkpoint_then_resume_is_bitwise(reference, 
   assert checkpoint.latest_epoch(str(ckpts)) == EPOCHS
 
   assert csv_cells(out / "metrics.csv") == csv_cells(os.path.join(reference, "metrics.csv"))
-  cfg, ex = tiny_config("halfcheetah", "lamps"), lazyrl.load_exploration(hc_file)
+  cfg, ex = tiny_config("pointmaze", "lamps"), lazyrl.load_exploration(ex_file)
   assert_same_states(runner.final_state(cfg, SEEDS, ex, str(out)), runner.final_state(cfg, SEEDS, ex, reference))
 
 
@@ -268,7 +269,7 @@ def test_injected_nan_prediction_stops_the_run_and_keeps_the_last_good_checkpoin
 
 def test_rollout_flags_nonfinite_predictions():
   """``branched_rollout(with_finite=True)``: ok iff every stored next observation and reward is finite."""
-  cfg = tiny_config("halfcheetah", "lamps")
+  cfg = tiny_config("pointmaze", "lamps")
   model = model_fit.init_model(cfg, jax.random.key(0), 3, 1)
   policy = lambda obs, key: (jnp.zeros((obs.shape[0], 1)), jnp.zeros(obs.shape[0]))
   spec = {"obs": ((3,), jnp.float32), "action": ((1,), jnp.float32), "reward": ((), jnp.float32),
@@ -297,7 +298,7 @@ def test_check_records_faults_the_first_found_and_the_injected():
     finite: jax.Array
 
   s = State(epoch=jnp.int32(0), faults=jnp.int32(0), finite=jnp.bool_(True))
-  cfg = tiny_config("halfcheetah", "lamps")
+  cfg = tiny_config("pointmaze", "lamps")
   s, q = numerics.check(cfg, s, model_loss={"loss": jnp.float32(1.0)}, model_predictions=jnp.bool_(False))
   assert numerics.fault_names(s.faults) == ["model_predictions"] and not bool(s.finite)
   assert float(q["model_loss"]["loss"]) == 1.0
@@ -305,7 +306,7 @@ def test_check_records_faults_the_first_found_and_the_injected():
   assert numerics.fault_names(s.faults) == ["model_predictions", "sac_loss"]
   assert numerics.fault_names(s.faults, first=True) == ["model_predictions"]
 
-  inject = tiny_config("halfcheetah", "lamps", inject_nonfinite_epoch=1, inject_nonfinite_quantity="eval_return")
+  inject = tiny_config("pointmaze", "lamps", inject_nonfinite_epoch=1, inject_nonfinite_quantity="eval_return")
   clean = State(epoch=jnp.int32(0), faults=jnp.int32(0), finite=jnp.bool_(True))
   s, q = numerics.check(inject, clean, eval_return=jnp.float32(2.0), actor_params={"w": jnp.ones(2)})
   assert int(s.faults) == 0 and float(q["eval_return"]) == 2.0  # not the injected epoch
@@ -313,7 +314,7 @@ def test_check_records_faults_the_first_found_and_the_injected():
                         actor_params={"w": jnp.ones(2)})
   assert np.isnan(float(q["eval_return"])) and np.all(np.asarray(q["actor_params"]["w"]) == 1.0)
   assert numerics.fault_names(s.faults, first=True) == ["eval_return"]
-  off = tiny_config("halfcheetah", "lamps", check_finite=False)
+  off = tiny_config("pointmaze", "lamps", check_finite=False)
   s, _ = numerics.check(off, clean, sac_loss=jnp.float32(jnp.nan))
   assert int(s.faults) == 0 and bool(s.finite)
 

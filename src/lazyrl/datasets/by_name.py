@@ -80,6 +80,12 @@ def parse_default_name(name: str) -> tuple[str, int | None] | None:
   return base, (int(n) if n else None)
 
 
+def is_default_name(name: str | os.PathLike) -> bool:
+  """Whether :func:`load_exploration` reads ``name`` as an env's default dataset (not a file)."""
+  p = os.fspath(name)
+  return not os.path.exists(p) and parse_default_name(p) is not None
+
+
 def load_exploration(path_or_env: str | os.PathLike, env: str | None = None,
                      seed: int = experts.DEFAULT_DATASET_SEED, mjx_solver: str = "brax") -> Exploration:
   """Loads an exploration dataset: a file path, or an env name for the shipped default.

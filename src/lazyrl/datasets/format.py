@@ -20,7 +20,7 @@ import io
 import json
 import os
 import zipfile
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import jax
 import numpy as np
@@ -56,8 +56,20 @@ class Exploration:
   def metadata(self) -> dict[str, Any]:
     return json.loads(self.metadata_json)
 
+  @property
+  def per_seed(self) -> bool:
+    """Whether the arrays carry a leading seed axis, one dataset per seed (:func:`stack_seeds`)."""
+    return self.observations.ndim == 3
+
   def __len__(self) -> int:
-    return int(self.observations.shape[0])
+    """Transitions (of each seed's dataset, when :attr:`per_seed`)."""
+    return int(self.observations.shape[-2])
+
+  def seeds_slice(self, start: int, stop: int) -> "Exploration":
+    """The datasets of seeds ``start:stop`` (per-seed data), or ``self`` (one shared dataset)."""
+    if not self.per_seed:
+      return self
+    return jax.tree.map(lambda a: a[start:stop], self)
 
 
 def checksum(arrays: Mapping[str, np.ndarray]) -> str:
@@ -218,6 +230,27 @@ def read_exploration_file(path: str | os.PathLike,
   if "checksum" in meta and checksum(arrays) != meta["checksum"]:
     raise ExplorationError(f"{path}: checksum mismatch (the file is corrupted or was edited)")
   return arrays, meta
+
+
+def stack_seeds(datasets: Sequence[Exploration]) -> Exploration:
+  """One dataset per seed as one :class:`Exploration` with a leading seed axis: seed ``i`` of a run
+  (:func:`lazyrl.run.runner.init_seeds`) starts from ``datasets[i]``, as every seeded run of the
+  original code rolls its own expert data. The metadata lists each dataset's ``seed``, ``source``
+  and ``checksum`` (``per_seed``), with ``checksum`` a SHA-256 over theirs."""
+  if not datasets:
+    raise ExplorationError("stack_seeds needs at least one dataset")
+  shapes = {tuple(np.shape(d.observations)) + tuple(np.shape(d.actions)) for d in datasets}
+  envs = {d.env for d in datasets}
+  if len(shapes) > 1 or len(envs) > 1 or datasets[0].per_seed:
+    raise ExplorationError(f"per-seed datasets must be single datasets of one env with the same shapes; got "
+                           f"envs {sorted(envs)} and {len(shapes)} different shapes")
+  metas = [d.metadata for d in datasets]
+  sums = [str(m.get("checksum")) for m in metas]
+  meta = dict(metas[0], per_seed=True, seeds=[m.get("seed") for m in metas],
+              sources=[m.get("source") for m in metas], checksums=sums,
+              checksum=hashlib.sha256("|".join(sums).encode()).hexdigest())
+  return Exploration(**{k: jax.numpy.stack([getattr(d, k) for d in datasets]) for k in KEYS},
+                     env=datasets[0].env, metadata_json=json.dumps(meta, sort_keys=True))
 
 
 def from_arrays(arrays: Mapping[str, Any], metadata: Mapping[str, Any]) -> Exploration:

@@ -25,8 +25,8 @@ import sys
 from typing import Any, Mapping, Sequence
 
 from lazyrl.config import Config, make_config, validate
-from lazyrl.datasets.by_name import load_exploration
-from lazyrl.datasets.format import Exploration
+from lazyrl.datasets.by_name import is_default_name, load_exploration
+from lazyrl.datasets.format import Exploration, stack_seeds
 from lazyrl.errors import LazyRLError
 from lazyrl.run import runner
 
@@ -37,7 +37,8 @@ class Launch:
 
   ``out`` is the run directory of a single run, or the parent folder of interleaved runs.
   ``sized`` tells :func:`load_dataset` to size ``expert_size`` to the dataset (new runs whose
-  overrides do not set it).
+  overrides do not set it). ``shared_exploration``: every seed uses the one default dataset (rolled
+  out with seed :data:`lazyrl.datasets.experts.DEFAULT_DATASET_SEED`) instead of its own.
   """
 
   configs: tuple[Config, ...]
@@ -47,6 +48,7 @@ class Launch:
   resume: bool = False
   sized: bool = False
   recorded_epochs: int | None = None
+  shared_exploration: bool = False
 
   @property
   def env(self) -> str:
@@ -66,11 +68,13 @@ class Launch:
 
 
 def new_runs(env: str, algos: Sequence[str] = ("lamps",), seeds: Sequence[int] = range(5),
-             overrides: Mapping[str, Any] | None = None, out: str | None = None) -> Launch:
+             overrides: Mapping[str, Any] | None = None, out: str | None = None,
+             shared_exploration: bool = False) -> Launch:
   """Fresh runs of ``algos`` on ``env`` (``make_config(env, algo, **overrides)`` each).
 
   ``out`` defaults to :func:`lazyrl.run.runner.default_out_dir`; with several algorithms each
-  trains into ``out/ENV-ALGO``.
+  trains into ``out/ENV-ALGO``. ``shared_exploration``: one default dataset for every seed
+  (:func:`load_dataset`).
   """
   algos, overrides, seeds = list(algos), dict(overrides or {}), tuple(int(s) for s in seeds)
   if not algos or not seeds:
@@ -85,7 +89,8 @@ def new_runs(env: str, algos: Sequence[str] = ("lamps",), seeds: Sequence[int] =
   dirs = (out,) if len(configs) == 1 else tuple(os.path.join(out, f"{env}-{algo}") for algo in algos)
   if given and os.path.exists(given) and not os.path.isdir(given):
     raise LazyRLError(f"--out {given!r} exists and is not a directory")
-  return Launch(configs, seeds, out, dirs, resume=False, sized="expert_size" not in overrides)
+  return Launch(configs, seeds, out, dirs, resume=False, sized="expert_size" not in overrides,
+                shared_exploration=bool(shared_exploration))
 
 
 def resume_runs(path: str, env: str | None = None) -> Launch:
@@ -105,8 +110,10 @@ def resume_runs(path: str, env: str | None = None) -> Launch:
     raise LazyRLError(f"--env {env} conflicts with the run in {path} (env {configs[0].env})")
   out = dirs[0] if len(dirs) == 1 else path
   recorded = [int(r.get("epochs", r["config_obj"].num_epochs)) for r in records]
+  # runs recorded before per-seed datasets used one shared dataset
+  per_seed = [bool(r.get("exploration", {}).get("per_seed", False)) for r in records]
   return Launch(configs, tuple(int(s) for s in seeds), out, tuple(dirs), resume=True, sized=False,
-                recorded_epochs=max(recorded))
+                recorded_epochs=max(recorded), shared_exploration=not any(per_seed))
 
 
 def expert_size_from_dataset(config: Config, exploration: Exploration) -> Config:
@@ -118,7 +125,7 @@ def expert_size_from_dataset(config: Config, exploration: Exploration) -> Config
   says when it is too small).
   """
   extra = config.nu_size - config.expert_size  # the initial rows, where ν includes them
-  n = int(exploration.observations.shape[0]) - extra
+  n = len(exploration) - extra
   if n <= config.expert_size:
     return config
   print(f"lazyrl: expert_size={n} from the exploration dataset ({n + extra} transitions; preset "
@@ -131,12 +138,25 @@ def load_dataset(launch: Launch, source: str | os.PathLike | None = None) -> tup
   """Loads the exploration dataset of the runs that use one (``None`` if none does).
 
   ``source`` is a file or ``ENV[:SAMPLES]`` (:func:`lazyrl.datasets.by_name.load_exploration`;
-  default: the env's shipped dataset). For a launch with ``sized``, every config using ν gets
-  :func:`expert_size_from_dataset`; the launch returned holds the sized configs.
+  default: the env's shipped dataset). A default dataset is rolled out once per seed (seed ``s``
+  uses the one rolled out with seed ``s``, each cached and checksummed, as every seeded run of the
+  original code rolls out its own), unless ``launch.shared_exploration``; a file is shared by every
+  seed. It is rolled out in the configs' ``mjx_solver``. For a launch with ``sized``, every config
+  using ν gets :func:`expert_size_from_dataset`; the launch returned holds the sized configs.
   """
   if not launch.uses_exploration:
     return launch, None
-  exploration = load_exploration(source or launch.env, env=launch.env)
+  solvers = {c.mjx_solver for c in launch.configs if c.uses_exploration}
+  if len(solvers) > 1:
+    raise LazyRLError(f"the runs use exploration data in different physics (mjx_solver {sorted(solvers)}); "
+                      f"launch them apart")
+  solver = solvers.pop()
+  name = os.fspath(source or launch.env)
+  if not launch.shared_exploration and is_default_name(name):
+    exploration = stack_seeds([load_exploration(name, env=launch.env, seed=s, mjx_solver=solver)
+                               for s in launch.seeds])
+  else:
+    exploration = load_exploration(name, env=launch.env, mjx_solver=solver)
   if launch.sized:
     configs = tuple(expert_size_from_dataset(c, exploration) if c.uses_exploration else c
                     for c in launch.configs)

@@ -67,7 +67,17 @@ def seed_keys(seeds: Sequence[int]) -> jax.Array:
 
 
 # Module-level jitted functions: one compilation per (config, number of seeds) per process.
-init_seeds = jax.jit(jax.vmap(init, in_axes=(None, 0, None)), static_argnums=0)
+_init_shared = jax.jit(jax.vmap(init, in_axes=(None, 0, None)), static_argnums=0)
+_init_per_seed = jax.jit(jax.vmap(init, in_axes=(None, 0, 0)), static_argnums=0)
+
+
+def init_seeds(config: Config, keys: jax.Array, exploration: Exploration | None):
+  """The initial states of every seed (``keys`` has one key per seed), jitted: each seed starts from
+  its own dataset when ``exploration`` is per seed (:func:`lazyrl.datasets.format.stack_seeds`),
+  else from the one shared dataset."""
+  if exploration is not None and exploration.per_seed:
+    return _init_per_seed(config, keys, exploration)
+  return _init_shared(config, keys, exploration)
 epoch_seeds = jax.jit(lamps_step_seeds, static_argnums=0, static_argnames="progress_every",
                       donate_argnums=1)  # vmap, one shared clock
 
@@ -92,16 +102,23 @@ def make_epoch(config: Config, mesh=None, progress_every: int = 0):
   ``progress_every`` > 0 reports the real steps done every that many steps
   (:mod:`lazyrl.engine.progress`).
   """
+  extra = _progress_kwargs(progress_every)
   if mesh is not None:
-    return functools.partial(sharding.epoch_on_mesh, config, mesh, progress_every=progress_every)
-  return functools.partial(epoch_seeds, config, progress_every=progress_every)
+    return functools.partial(sharding.epoch_on_mesh, config, mesh, **extra)
+  return functools.partial(epoch_seeds, config, **extra)
+
+
+def _progress_kwargs(progress_every: int) -> dict:
+  """``progress_every`` as a keyword only when it is on: jit keys its cache on the keywords given, so
+  an epoch without reports shares one trace with a plain ``epoch_seeds(config, states)`` call."""
+  return {"progress_every": progress_every} if progress_every else {}
 
 
 def compile_epoch(config: Config, states, mesh=None, progress_every: int = 0):
   """The epoch of :func:`make_epoch` compiled ahead of time for ``states`` (``lower().compile()``)."""
   if mesh is None:
-    return epoch_seeds.lower(config, states, progress_every=progress_every).compile()
-  return sharding.epoch_on_mesh.lower(config, mesh, states, progress_every=progress_every).compile()
+    return epoch_seeds.lower(config, states, **_progress_kwargs(progress_every)).compile()
+  return sharding.epoch_on_mesh.lower(config, mesh, states, **_progress_kwargs(progress_every)).compile()
 
 
 def _run_record(config: Config, seeds: Sequence[int], exploration: Exploration | None,
@@ -110,7 +127,9 @@ def _run_record(config: Config, seeds: Sequence[int], exploration: Exploration |
   return {"config": config.to_dict(), "seeds": [int(s) for s in seeds], "lazyrl_version": __version__,
           "epochs": int(config.num_epochs if epochs is None else epochs),
           "exploration": {"env": meta.get("env"), "checksum": meta.get("checksum"),
-                          "count": meta.get("count"), "source": meta.get("source")}}
+                          "count": meta.get("count"), "source": meta.get("source"),
+                          "per_seed": bool(meta.get("per_seed", False)),
+                          **({"checksums": meta["checksums"]} if "checksums" in meta else {})}}
 
 
 def read_run(out_dir: str) -> dict:
@@ -253,6 +272,9 @@ class Run:
                epochs: int | None = None, tensorboard: bool = True, step_progress: bool = False,
                stop_on_nonfinite: bool = False):
     self.config, self.seeds, self.out_dir = config, list(seeds), out_dir
+    if exploration is not None and exploration.per_seed and exploration.observations.shape[0] != len(seeds):
+      raise LazyRLError(f"the per-seed exploration data holds {exploration.observations.shape[0]} datasets "
+                        f"for {len(seeds)} seeds")
     self.record = _run_record(config, seeds, exploration, epochs)
     self.ckpt_dir = os.path.join(out_dir, "checkpoints")
     self.stop_on_nonfinite = stop_on_nonfinite
@@ -323,7 +345,8 @@ class Run:
     initial state before the first checkpoint."""
     if checkpoint.latest_epoch(self.ckpt_dir) is not None:
       return checkpoint.restore_seed(self.ckpt_dir, self.like, index)
-    one = init_seeds(self.config, seed_keys(self.seeds[index:index + 1]), self.exploration)
+    one = init_seeds(self.config, seed_keys(self.seeds[index:index + 1]),
+                     None if self.exploration is None else self.exploration.seeds_slice(index, index + 1))
     return jax.tree.map(lambda x: _host(x[0]), one)
 
   def _freeze(self, metrics: dict[str, np.ndarray], epoch: int) -> None:

@@ -1,0 +1,102 @@
+"""One exploration dataset per seed (docs/exploration.md): stacking, init, loading and the run record.
+
+Seed k of a run starts from the default dataset rolled out with seed k, as every seeded run of the
+original code rolls its own expert data; ``--shared-exploration`` and a dataset file give every
+seed the same one.
+"""
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from lazyrl.datasets import format as fmt
+from lazyrl.datasets.format import KEYS, from_arrays, stack_seeds
+from lazyrl.errors import ExplorationError, LazyRLError
+from lazyrl.run import launch, runner
+
+from engine_helpers import exploration_file, random_arrays, tiny_config
+
+
+def data(env: str, seed: int, n: int = 60) -> fmt.Exploration:
+  arrays = random_arrays(env, n, seed=seed)
+  return from_arrays(arrays, {"env": env, "source": "test", "seed": seed, "checksum": fmt.checksum(arrays)})
+
+
+def host_leaves(tree):
+  return [np.asarray(jax.random.key_data(x)) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+          else np.asarray(x) for x in jax.tree.leaves(tree)]
+
+
+def test_stack_seeds_keeps_each_dataset_and_its_checksum():
+  ds = [data("pointmaze", s) for s in (3, 4)]
+  stacked = stack_seeds(ds)
+  assert stacked.per_seed and not ds[0].per_seed
+  assert len(stacked) == 60 and stacked.observations.shape[0] == 2
+  for i, d in enumerate(ds):
+    for k in KEYS:
+      np.testing.assert_array_equal(getattr(stacked, k)[i], getattr(d, k))
+  meta = stacked.metadata
+  assert meta["per_seed"] and meta["seeds"] == [3, 4] and meta["env"] == "pointmaze"
+  assert meta["checksums"] == [d.metadata["checksum"] for d in ds]
+  assert meta["checksum"] not in meta["checksums"]  # one checksum over both
+  one = stacked.seeds_slice(1, 2)
+  assert one.observations.shape == (1, 60, ds[1].observations.shape[1])
+  np.testing.assert_array_equal(one.actions[0], ds[1].actions)
+  assert ds[0].seeds_slice(1, 2) is ds[0]  # a shared dataset is every seed's
+  with pytest.raises(ExplorationError, match="same shapes"):
+    stack_seeds([data("pointmaze", 0), data("pointmaze", 1, n=50)])
+
+
+def test_per_seed_init_is_each_seeds_init_on_its_own_dataset():
+  config = tiny_config("pointmaze")
+  ds = [data("pointmaze", s) for s in range(2)]
+  keys = runner.seed_keys(range(2))
+  both = runner.init_seeds(config, keys, stack_seeds(ds))
+  for i in range(2):
+    alone = runner.init_seeds(config, keys[i:i + 1], ds[i])
+    for a, b in zip(host_leaves(jax.tree.map(lambda x: x[i], both)), host_leaves(jax.tree.map(lambda x: x[0], alone))):
+      np.testing.assert_array_equal(a, b)
+  # the datasets differ, so do the seeds' model buffers
+  rows = [np.asarray(x) for x in jax.tree.leaves(both.model_data)]
+  assert any(not np.array_equal(r[0], r[1]) for r in rows if r.ndim > 1)
+
+
+def fake_loader(calls):
+  def load(name, env=None, seed=0, mjx_solver="brax"):
+    calls.append((str(name).rsplit("/", 1)[-1], seed, mjx_solver))
+    return data(env, seed)
+  return load
+
+
+def test_load_dataset_gives_each_seed_its_own_default(monkeypatch, tmp_path):
+  calls = []
+  monkeypatch.setattr(launch, "load_exploration", fake_loader(calls))
+  plan, ex = launch.load_dataset(launch.new_runs("hopper", ["lamps", "mbpo-sysid"], [2, 3], {"mjx_solver": "fast"},
+                                                 out=str(tmp_path / "a")))
+  assert calls == [("hopper", 2, "fast"), ("hopper", 3, "fast")]  # in the run's physics
+  assert ex.per_seed and ex.metadata["seeds"] == [2, 3]
+  calls.clear()
+  plan, ex = launch.load_dataset(launch.new_runs("hopper", ["lamps"], [2, 3], out=str(tmp_path / "b"),
+                                                 shared_exploration=True), "hopper:2000")
+  assert calls == [("hopper:2000", 0, "brax")] and not ex.per_seed
+  calls.clear()
+  path = exploration_file(tmp_path, "hopper")
+  plan, ex = launch.load_dataset(launch.new_runs("hopper", ["lamps"], [2, 3], out=str(tmp_path / "c")), path)
+  assert calls == [("hopper.npz", 0, "brax")] and not ex.per_seed  # a file is every seed's
+  assert launch.load_dataset(launch.new_runs("hopper", ["mbpo"], [0], out=str(tmp_path / "d")))[1] is None
+  assert calls == [("hopper.npz", 0, "brax")]
+
+
+def test_the_run_records_and_resumes_its_choice(tmp_path):
+  config = tiny_config("pointmaze")
+  stacked = stack_seeds([data("pointmaze", s) for s in range(2)])
+  for name, ex, shared in (("per_seed", stacked, False), ("shared", data("pointmaze", 0), True)):
+    record = runner._run_record(config, [0, 1], ex)  # pylint: disable=protected-access
+    assert record["exploration"]["per_seed"] is not shared
+    assert ("checksums" in record["exploration"]) is not shared
+    out = str(tmp_path / name)
+    runner.prepare_dir(out, record, overwrite=False)
+    assert launch.resume_runs(out).shared_exploration is shared
+  with pytest.raises(LazyRLError, match="2 datasets for 3 seeds"):
+    runner.Run(config, [0, 1, 2], stacked, str(tmp_path / "three"))
