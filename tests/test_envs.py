@@ -1,4 +1,4 @@
-"""Environments (docs/algorithm.md §1.1): layouts, termination functions, the fast MJX reset, one LAMPS epoch traced each (compiled and run for hopper and pointmaze)."""
+"""Environments (docs/algorithm.md §1.1): layouts, termination functions, the fast MJX reset, one LAMPS epoch traced each (compiled and run for hopper)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -102,15 +102,11 @@ def test_every_env_traces_a_lamps_epoch(name):
   assert_epoch_traces(name, **({"episode_length": 15, "epoch_length": 20} if name == "pointmaze" else {}))
 
 
-# Compiled and run: a terminating locomotion env and the goal env (halfcheetah: tests/test_engine.py;
-# walker2d, ant and humanoid are traced above and compile in the benchmarks)
-@pytest.mark.parametrize("name", ["hopper", "pointmaze"])
-def test_env_runs_a_lamps_epoch(name):
-  overrides = {"episode_length": 15, "epoch_length": 20} if name == "pointmaze" else {}
-  cfg = tiny_config(name, "lamps", **overrides)
-  state = single_init(cfg, jax.random.key(0), exploration(name))
+# Compiled and run: a terminating locomotion env (halfcheetah: tests/test_engine.py; pointmaze in
+# most run tests; walker2d, ant and humanoid are traced above and compile in the benchmarks)
+def test_hopper_runs_a_lamps_epoch():
+  cfg = tiny_config("hopper", "lamps")
+  state = single_init(cfg, jax.random.key(0), exploration("hopper"))
   state, m = single_step(cfg, state)
   assert all(np.isfinite(float(v)) for v in m.values()), m
   assert float(m["env_steps"]) == 20 and float(m["sac_updates"]) > 0
-  if name == "pointmaze":
-    assert "success_rate" in m and 0.0 <= float(m["success_rate"]) <= 1.0

@@ -1,18 +1,16 @@
 """Several runs in one process (``runner.train_interleaved``, ``train.py --algo A B``): the same
 numbers as separate runs, lockstep epochs, the budget stop, resume of the parent folder."""
 import importlib.util
-import json
 import os
 
 import pytest
 
-import lazyrl
 from lazyrl.run import metrics_log as lzlog
 from lazyrl.run import runner
 
-from engine_helpers import TINY, exploration, random_arrays, run_main, tiny_config
+from engine_helpers import TINY, exploration, exploration_file, run_main, set_args, tiny_config
 
-SEEDS = [0, 1]
+SEEDS = [0, 1, 2]  # the seeds of the other run tests: their programs are shared through the compilation cache
 ALGOS = ("lamps", "mbpo-sysid")
 drop = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
 
@@ -53,11 +51,10 @@ def test_budget_stops_every_run_at_the_same_epoch_and_resume_continues(separate,
 
 
 def test_train_py_with_several_algorithms_and_resume_of_the_parent(separate, tmp_path, capsys):
-  ex_file = tmp_path / "hc.npz"
-  lazyrl.save_exploration(ex_file, random_arrays("pointmaze"), {"env": "pointmaze", "source": "test"})
-  tiny = [x for k, v in TINY.items() for x in ("--set", f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}")]
+  ex_file = exploration_file(tmp_path, "pointmaze")
+  tiny = set_args(TINY)
   out = tmp_path / "cmp"
-  argv = ["--env", "pointmaze", "--algo", *ALGOS, "--seeds", "2", "--epochs", "1", "--exploration", str(ex_file),
+  argv = ["--env", "pointmaze", "--algo", *ALGOS, "--seeds", str(len(SEEDS)), "--epochs", "1", "--exploration", str(ex_file),
           "--out", str(out), "--no-progress", "--compile-cache", "off"] + tiny
   assert train_script.main(argv) == 0
   assert sorted(os.listdir(out)) == [f"pointmaze-{a}" for a in ALGOS]

@@ -49,7 +49,7 @@ def test_stack_seeds_keeps_each_dataset_and_its_checksum():
 
 
 def test_per_seed_init_is_each_seeds_init_on_its_own_dataset():
-  config = tiny_config("pointmaze")
+  config = tiny_config("pointmaze", initial_exploration_steps=0)  # ν rows alone in the buffers
   ds = [data("pointmaze", s) for s in range(2)]
   keys = runner.seed_keys(range(2))
   both = runner.init_seeds(config, keys, stack_seeds(ds))
