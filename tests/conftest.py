@@ -59,14 +59,3 @@ def _stay_under_the_memory_map_limit(request):
       f.write(f"{os.getpid()} {request.node.nodeid} before={before} cleared={int(cleared)} "
               f"after={memory_maps()}\n")
 
-
-# The files that take longest (compilation-bound on a 2-core CPU), collected first: pytest-xdist's
-# ``--dist loadfile`` hands files to its workers in collection order, so the long ones start early
-# and the short ones fill in at the end instead of one worker finishing a long file alone.
-_LONG_FILES = ("test_learning.py", "test_reliability.py", "test_engine.py", "test_benchmarks.py",
-               "test_sharding.py", "test_run_features.py", "test_interleaved.py", "test_lamps_mm.py")
-
-
-def pytest_collection_modifyitems(items):
-  rank = {name: i for i, name in enumerate(_LONG_FILES)}
-  items.sort(key=lambda item: rank.get(os.path.basename(str(item.fspath)), len(_LONG_FILES)))
