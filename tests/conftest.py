@@ -58,4 +58,3 @@ def _stay_under_the_memory_map_limit(request):
     with open(_MAP_LOG, "a") as f:
       f.write(f"{os.getpid()} {request.node.nodeid} before={before} cleared={int(cleared)} "
               f"after={memory_maps()}\n")
-
