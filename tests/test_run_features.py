@@ -10,6 +10,7 @@ import json
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -148,6 +149,19 @@ def test_resume_finishes_the_run_that_was_started(reference, base_argv, tmp_path
   assert {r["epoch"] for r in csv_cells(os.path.join(out, "metrics.csv"))} == {"0", "1", "2", "3", "4"}
   code, err = cli(["--resume", out, "--no-progress"], capsys)  # done: nothing left to train
   assert code == 0 and checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 5
+
+
+def test_progress_scan_is_the_plain_scan_in_chunks():
+  """``progress.scan``: the same carry as ``lax.scan`` over the same indices, reports after each full
+  chunk (none for the 1 step past the last chunk), nothing at all with ``every=0``."""
+  step = lambda c, i: c * 1.5 + jnp.sin(i.astype(jnp.float32))  # order-sensitive
+  plain = jax.lax.scan(lambda c, i: (step(c, i), None), jnp.float32(0.5), jnp.arange(10))[0]
+  for every, reports in ((0, []), (3, [3, 6, 9]), (5, [5, 10]), (10, [10])):
+    heard = []
+    with progress.listen(heard.append):
+      out = jax.jit(progress.scan, static_argnums=(0, 2, 3))(step, jnp.float32(0.5), 10, every)
+      jax.effects_barrier()
+    assert float(out) == float(plain) and heard == reports, (every, heard)
 
 
 def test_progress_from_inside_the_epoch_changes_no_number(reference, pm_file, tmp_path):

@@ -365,12 +365,11 @@ def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[T
     state = maybe(due, functools.partial(_fit_and_rollout, config), state)
     work = _count_model_work(config, work, due, state)
     state, acc = _sac_updates(config, state, acc)
-    progress.report(progress_every, i)
-    return (state.replace(env_steps=state.env_steps + 1), acc, work), None
+    return state.replace(env_steps=state.env_steps + 1), acc, work
 
   acc0 = {k: jnp.float32(0) for k in SAC_METRICS} | {"alpha": state.sac.alpha, "updates": jnp.int32(0)}
   work0 = {k: jnp.float32(0) for k in MODEL_WORK}
-  (state, acc, work), _ = jax.lax.scan(step, (state, acc0, work0), jnp.arange(config.epoch_length))
+  state, acc, work = progress.scan(step, (state, acc0, work0), config.epoch_length, progress_every)
 
   diagnostics = {}
   if config.pdam_diagnostics:  # key folded off the state's key: the training stream is unchanged
