@@ -3,8 +3,8 @@
 With ``progress_every=N`` (:func:`lazyrl.engine.mbrl.lamps_step`), the epoch's steps run through
 :func:`scan`: an outer scan over chunks of N steps, each an inner scan of the unchanged step,
 followed by one ``jax.debug.callback`` with the steps done in the epoch so far. The step loop keeps
-no host call and no per-step branch (a ``lax.cond`` around the callback in every step cost 11 % of a
-GPU epoch, benchmarks/README.md); the callback reads only the unbatched chunk index, so it runs once
+no host call and no per-step branch (a ``lax.cond`` around the callback in every step cost 9–11 % of
+a GPU epoch, benchmarks/README.md); the callback reads only the unbatched chunk index, so it runs once
 per chunk (once per device under ``shard_map``), whatever the number of seeds, and changes no number
 of the epoch. ``N=0`` (the default) is one plain ``lax.scan``. :func:`listen` registers the host
 function that receives the counts (the runner's progress bar).
