@@ -29,6 +29,8 @@ def test_special_values():
   assert lazyrl.make_config("ant").rollout_batch_size == 100_000
   assert lazyrl.make_config("hopper").rollout_batch_size == 25_000
   assert lazyrl.make_config("ant", "mbpo").initial_exploration_steps == 10_000
+  assert lazyrl.make_config("reacher", "mbpo").initial_exploration_steps == 5000  # upstream mbrl-lib
+  assert lazyrl.make_config("reacher", "lamps").initial_exploration_steps == 1000
   assert lazyrl.make_config("ant", "mbpo").train_interval == 250
   assert lazyrl.make_config("ant", "mbpo").nu_size == 0
   assert lazyrl.make_config("ant", "mbpo-sysid").env_steps_multiplier == 2
@@ -39,6 +41,10 @@ def test_sysid_presets():
   assert (paper.effective_model_rollouts_per_step, paper.num_sac_updates_per_step) == (400, 40)
   double = lazyrl.make_config("hopper", "mbpo-sysid-2x")
   assert (double.effective_model_rollouts_per_step, double.num_sac_updates_per_step) == (800, 80)
+  given = dict(effective_model_rollouts_per_step=100, num_sac_updates_per_step=5)
+  sysid, two = (lazyrl.make_config("reacher", a, **given) for a in ("mbpo-sysid", "mbpo-sysid-2x"))
+  assert (sysid.effective_model_rollouts_per_step, sysid.num_sac_updates_per_step) == (100, 5)
+  assert (two.effective_model_rollouts_per_step, two.num_sac_updates_per_step) == (200, 10)
   repo = lazyrl.make_config("humanoid", "mbpo-sysid", sysid_preset="repo")
   assert (repo.effective_model_rollouts_per_step, repo.num_sac_updates_per_step) == (1000, 40)
   assert lazyrl.make_config("halfcheetah", "mbpo").num_steps == 400_000

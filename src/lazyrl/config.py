@@ -320,6 +320,12 @@ _ALGO = {
     "mbpo-sysid-2x": dict(num_eval_episodes=1, initial_exploration_steps=1000),
     "mbpo": dict(num_eval_episodes=1, initial_exploration_steps=10_000),
 }
+# The counts MBPO-SysID (2x) doubles (docs/algorithm.md §1.6), in the presets and in overrides.
+_DOUBLED_BY_2X = ("effective_model_rollouts_per_step", "num_sac_updates_per_step")
+# MBPO on the small tasks: upstream mbrl-lib's algorithm/mbpo.yaml value of initial_exploration_steps,
+# the one its mbpo_inv_pendulum / mbpo_pusher configs run with (the paper's fork raised it to 10000
+# for its deep tasks; on reacher's 15000 steps that would leave MBPO 5000 steps of its own).
+_MBPO_SMALL_INITIAL_STEPS = 5000
 # MBPO on pointmaze uses the Gaussian policy and its own SAC values (docs/algorithm.md §1.2, M column).
 _MBPO_POINTMAZE = dict(model_wd=1e-5, rollout_schedule=(20, 150, 1, 1), sac_target_update_interval=1,
                        sac_target_entropy=-1.0, sac_policy="gaussian")
@@ -340,6 +346,8 @@ def preset(env: str, algo: str = "lamps", sysid_preset: str = "paper") -> dict[s
     values["policy_exp_ratio"] = 0.5 if env == "pointmaze" else 0.0
   elif algo == "mbpo":
     steps, rollouts, updates = _MBPO[env]
+    if env in _SMALL_RUNS:
+      values["initial_exploration_steps"] = _MBPO_SMALL_INITIAL_STEPS
     if env == "pointmaze":
       values.update(_MBPO_POINTMAZE)
   else:
@@ -455,6 +463,10 @@ def validate(config: Config) -> Config:
 def make_config(env: str, algo: str = "lamps", **overrides: Any) -> Config:
   """The paper's configuration of ``algo`` on ``env`` (docs/algorithm.md §1.2), with ``overrides`` applied.
 
+  ``mbpo-sysid-2x`` doubles MBPO-SysID's ``effective_model_rollouts_per_step`` and
+  ``num_sac_updates_per_step``, preset or given: ``num_sac_updates_per_step=5`` gives MBPO-SysID 5
+  and its 2x variant 10, so one set of overrides keeps the comparison's ratio.
+
   Raises:
     LazyRLError (a ``ValueError``): unknown env, algo or field name, wrongly typed or impossible
       value; the message names the problem and the valid choices.
@@ -468,6 +480,9 @@ def make_config(env: str, algo: str = "lamps", **overrides: Any) -> Config:
       raise LazyRLError(f"pass {fixed!r} positionally to make_config, not as an override")
   values = preset(env, algo, overrides.get("sysid_preset", "paper"))
   values.update(overrides)
+  if algo == "mbpo-sysid-2x":  # 2x is relative to MBPO-SysID: given counts are doubled too
+    values.update({k: 2 * overrides[k] for k in _DOUBLED_BY_2X if k in overrides
+                   and isinstance(overrides[k], int) and not isinstance(overrides[k], bool)})
   values = {k: _coerce(k, v) for k, v in values.items()}
   return validate(Config(env=env, algo=algo, **values))
 

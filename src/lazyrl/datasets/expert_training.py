@@ -80,6 +80,11 @@ SAC_HPARAMS: dict[str, dict[str, Any]] = {
     "halfcheetah": dict(_SAC_COMMON, reward_scaling=5.0),
     "ant": dict(_SAC_COMMON, reward_scaling=5.0),
     "humanoid": dict(_SAC_COMMON, reward_scaling=20.0),
+    # Small tasks (docs/small_tasks.md): gym's episode lengths and SAC's usual discount 0.99; the
+    # double pendulum's 10-per-step reward unscaled, reacher's and pusher's small costs scaled by 5.
+    "inverted_double_pendulum": dict(_SAC_COMMON, reward_scaling=1.0, discounting=0.99),
+    "reacher": dict(_SAC_COMMON, reward_scaling=5.0, discounting=0.99, episode_length=50),
+    "pusher": dict(_SAC_COMMON, reward_scaling=5.0, discounting=0.99, episode_length=100),
 }
 TRAINERS = ("ppo", "sac")
 # The trainer make_exploration.py uses when --trainer is not given: SAC where Brax's colab uses it

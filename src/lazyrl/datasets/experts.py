@@ -49,7 +49,7 @@ from lazyrl.errors import ExplorationError
 from lazyrl.util.files import atomic_write_bytes
 from lazyrl.util.jax_utils import strong
 
-EXPERT_ENVS = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid", "inverted_pendulum")
+EXPERT_ENVS = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid", "inverted_pendulum", "reacher")
 FORMAT = "lazyrl-expert"
 FORMAT_VERSION = 1
 PARAMS_FILE = "policy.msgpack"
