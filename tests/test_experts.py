@@ -59,11 +59,14 @@ def test_shipped_expert_parses_and_acts(env):
   assert d["evaluation"]["episodes"] >= 10
   for k in ("steps", "minutes", "device", "seed", "command", "hyperparameters"):
     assert k in d["training"], k
-  assert d["training"]["hyperparameters"]["episode_length"] == 1000
+  assert d["training"]["hyperparameters"]["episode_length"] == min(spec.episode_length, 1000)  # gym's
   assert d["training"]["hyperparameters"]["action_repeat"] == 1
   # small files
   assert (experts.expert_dir(env) / experts.PARAMS_FILE).stat().st_size < 512 * 1024
-  obs = jnp.linspace(-1.0, 1.0, spec.observation_size)
+  normalizer = ex.params[0]  # observations near the training data's mean (the policy is not saturated)
+  mean = normalizer.mean if normalizer is not None else jnp.zeros(spec.observation_size)
+  std = normalizer.std if normalizer is not None else jnp.ones(spec.observation_size)
+  obs = mean + 0.5 * std * jnp.linspace(-1.0, 1.0, spec.observation_size)
   a = ex.policy(deterministic=True)(obs, jax.random.PRNGKey(0))
   assert a.shape == (spec.action_size,)
   assert bool(jnp.all(jnp.isfinite(a))) and bool(jnp.all(jnp.abs(a) <= 1.0))

@@ -254,7 +254,7 @@ _MANIPULATOR = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(
                     sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
                     sac_target_entropy=-0.05, sac_hidden_size=256, sac_lr=3e-4)
 # Small tasks' (num_steps, rollouts, updates), the same for every algorithm (no mbrl-lib SysID config).
-_SMALL_RUNS = {"inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (50_000, 400, 10),
+_SMALL_RUNS = {"inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (20_000, 400, 10),
                "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
 # Per env: values shared by every algorithm.
 _ENV = {
@@ -298,7 +298,7 @@ _LAMPS = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 100, 20),
           "walker2d": (150_000, 400, 20), "ant": (150_000, 400, 20),
           "humanoid": (150_000, 400, 20), "pointmaze": (200_000, 400, 20),
           # Small tasks: mbrl-lib's MBPO steps / rollouts / updates (inverted_pendulum 20000/400/10,
-          # pusher 20000/400/20); double pendulum 50000 (as pendulum, more steps; not measured),
+          # pusher 20000/400/20); double pendulum as pendulum,
           # reacher 15000 (mbrl-lib's pets_reacher num_steps) with pusher's 400/20.
           **_SMALL_RUNS}
 _SYSID_PAPER = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 400, 40),

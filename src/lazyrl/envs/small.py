@@ -36,25 +36,17 @@ Backends: all four of Brax's (``mjx``, ``generalized``, ``positional``, ``spring
 ``positional`` / ``spring`` Brax itself changes the timestep and ``n_frames`` (and the reacher /
 pusher gears), so only ``mjx`` and ``generalized`` run the MuJoCo model as written.
 
-Exploration data: ``inverted_pendulum``'s default ν comes from its shipped Brax-PPO expert, as
-for the paper's tasks (docs/small_tasks.md). Without an expert (the other three, until theirs ship):
-:func:`lqr_policy` is an LQR controller for the two pendulums, from a finite-difference
-linearisation of the real env's own step about the upright equilibrium (nothing hand-tuned), and
-:func:`rollout_dataset` rolls a policy out in the real env (with Gaussian action noise) into the
-D4RL arrays that :func:`lazyrl.datasets.format.from_arrays` takes.
+Exploration data: each task's default ν comes from its shipped Brax expert, as for the paper's
+tasks (docs/small_tasks.md).
 """
 from __future__ import annotations
 
 import functools
-import math
-from typing import Callable
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from lazyrl.envs import locomotion, registry
-from lazyrl.util.jax_utils import strong, tree_where
 
 POLE_LENGTH = 0.6          # both poles of Brax's inverted_double_pendulum.xml
 TIP_HEIGHT_LIMIT = 1.0     # gym / Brax: the episode ends when the tip height y <= 1
@@ -96,111 +88,3 @@ for _name, (_obs, _act, _length, _term, _layout) in SMALL.items():
       termination=_term, observation_size=_obs, action_size=_act, episode_length=_length,
       observation_layout=_layout))
 
-
-# ---- a stabilising controller for the pendulums (exploration data without an expert) -------------
-
-def observation_to_state(name: str, obs: jax.Array) -> jax.Array:
-  """``(q, qd)`` of a pendulum from its observation (the double pendulum's angles by atan2)."""
-  if name == "inverted_pendulum":
-    return obs
-  if name == "inverted_double_pendulum":
-    angles = jnp.arctan2(obs[..., 1:3], obs[..., 3:5])
-    return jnp.concatenate([obs[..., :1], angles, obs[..., 5:8]], axis=-1)
-  raise ValueError(f"no stabilising controller for env {name!r}; valid choices: "
-                   "inverted_pendulum, inverted_double_pendulum")
-
-
-def linearise(name: str, eps: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
-  """``(A, B)`` of ``x' = A x + B u`` about the upright rest state ``x = 0`` (``x = (q, qd)``,
-  ``u`` the env's action in ``[-1, 1]``), by central differences of the real MJX env's step."""
-  env = registry.make_env(name, "mjx")
-  nq = env.sys.q_size()
-  n, m = 2 * nq, env.action_size
-
-  @jax.jit
-  def steps(dirs):
-    template = env.reset(jax.random.key(0))  # its pipeline state is replaced; its info is kept
-
-    def f(d):
-      ps = env.pipeline_init(d[:nq], d[nq:n])
-      nxt = env.step(template.replace(pipeline_state=ps), d[n:])
-      return jnp.concatenate([nxt.pipeline_state.q, nxt.pipeline_state.qd])
-
-    return jax.vmap(f)(dirs)
-
-  dirs = np.concatenate([np.eye(n + m), -np.eye(n + m)]) * eps
-  out = np.asarray(steps(jnp.asarray(dirs, jnp.float32)), np.float64)
-  jac = (out[: n + m] - out[n + m:]).T / (2 * eps)  # (n, n + m)
-  return jac[:, :n], jac[:, n:]
-
-
-def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
-             iterations: int = 5000) -> np.ndarray:
-  """Discrete infinite-horizon LQR gain ``K`` (``u = −K x``) by Riccati iteration."""
-  p = q.copy()
-  for _ in range(iterations):
-    k = np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
-    p_next = q + a.T @ p @ (a - b @ k)
-    if np.allclose(p_next, p, rtol=1e-10, atol=1e-10):
-      p = p_next
-      break
-    p = p_next
-  return np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
-
-
-@functools.lru_cache(maxsize=None)
-def _pendulum_gain(name: str) -> np.ndarray:
-  a, b = linearise(name)
-  n = a.shape[0]
-  q = np.eye(n)
-  q[: n // 2, : n // 2] *= 10.0   # positions (cart and angles) weigh more than velocities
-  return lqr_gain(a, b, q, np.eye(b.shape[1]) * 1.0)
-
-
-def lqr_policy(name: str) -> Callable[[jax.Array], jax.Array]:
-  """``policy(obs) -> action``: the clipped LQR controller of a pendulum (stabilises it upright)."""
-  gain = jnp.asarray(_pendulum_gain(name), jnp.float32)
-  return lambda obs: jnp.clip(-gain @ observation_to_state(name, obs), -1.0, 1.0)
-
-
-def rollout_dataset(name: str, policy: Callable[[jax.Array], jax.Array], samples: int,
-                    key: jax.Array, action_noise: float = 0.0, streams: int = 1,
-                    backend: str = "mjx") -> dict[str, np.ndarray]:
-  """Rolls ``policy`` (plus ``N(0, action_noise²)``, clipped to ``[-1, 1]``) out in the real env.
-
-  ``streams`` independent streams of ``ceil(samples / streams)`` steps run vmapped; a stream resets
-  after a true termination (``terminals``) or ``episode_length`` steps (``timeouts``), and its last
-  row is a timeout too (a stream break). Returns the D4RL arrays (rows stream after stream, cut to
-  ``samples``) for :func:`lazyrl.datasets.format.from_arrays`.
-  """
-  env = registry.make_env(name, backend)
-  spec = registry.get_env_spec(name)
-  length = math.ceil(samples / streams)
-
-  def one(key):
-    k_reset, k_loop = jax.random.split(key)
-
-    def body(carry, k):
-      state, t = carry
-      k_noise, k_reset = jax.random.split(k)
-      action = policy(state.obs)
-      action = jnp.clip(action + action_noise * jax.random.normal(k_noise, action.shape), -1.0, 1.0)
-      nxt = strong(env.step(state, action))
-      terminal = nxt.done > 0.5
-      t = t + 1
-      timeout = (~terminal) & (t >= spec.episode_length)
-      end = terminal | timeout
-      row = dict(observations=state.obs, actions=action, next_observations=nxt.obs,
-                 rewards=nxt.reward, terminals=terminal, timeouts=timeout)
-      return (tree_where(end, strong(env.reset(k_reset)), nxt), jnp.where(end, 0, t)), row
-
-    init = (strong(env.reset(k_reset)), jnp.int32(0))
-    return jax.lax.scan(body, init, jax.random.split(k_loop, length))[1]
-
-  out = jax.device_get(jax.jit(jax.vmap(one))(jax.random.split(key, streams)))
-  out = {k: np.array(v).reshape((streams * length,) + v.shape[2:])[:samples] for k, v in out.items()}
-  breaks = np.zeros(samples, bool)
-  breaks[length - 1::length] = True
-  breaks[-1] = True
-  out["timeouts"] |= breaks & ~out["terminals"]
-  return out
