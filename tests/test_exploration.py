@@ -240,16 +240,17 @@ def test_default_dataset_per_seed(monkeypatch, tmp_path, expert, dataset):
 
 
 def test_default_dataset_of_another_solver(monkeypatch, tmp_path, expert):
-  """A run in the fast MJX solver gets ν rolled out in that physics, in a cache file of its own."""
+  """A run in the fast MJX solver, or on another backend, gets ν rolled out in that physics, in a
+  cache file of its own."""
   monkeypatch.setenv("LAZYRL_CACHE_DIR", str(tmp_path))
   calls = []
 
-  def fake(expert, samples, seed, mjx_solver):
-    calls.append((samples, seed, mjx_solver))
+  def fake(expert, samples, seed, mjx_solver, backend="mjx"):
+    calls.append((samples, seed, mjx_solver) + (() if backend == "mjx" else (backend,)))
     arrays = {k: np.zeros((samples, 11) if k.endswith("observations") else (samples, 3) if k == "actions"
                           else (samples,), bool if k in ("terminals", "timeouts") else np.float32) for k in KEYS}
     return arrays, dict(env=ENV, observation_layout=registry.get_env_spec(ENV).observation_layout,
-                        expert_sha256=expert.checksum, seed=seed, mjx_solver=mjx_solver)
+                        expert_sha256=expert.checksum, seed=seed, mjx_solver=mjx_solver, backend=backend)
 
   monkeypatch.setattr(experts, "make_dataset", fake)
   path = by_name.default_dataset_path(ENV, N, seed=2, mjx_solver="fast")
@@ -258,3 +259,9 @@ def test_default_dataset_of_another_solver(monkeypatch, tmp_path, expert):
   assert by_name.load_exploration(ENV + f":{N}", seed=2, mjx_solver="fast").metadata["mjx_solver"] == "fast"
   with pytest.raises(Exception, match="mjx_solver 'slow' is invalid"):
     by_name.default_dataset_path(ENV, N, mjx_solver="slow")
+  other = by_name.default_dataset_path(ENV, N, seed=2, backend="generalized")
+  assert calls[-1] == (N, 2, "brax", "generalized") and os.path.basename(other).endswith("seed2-generalized.npz")
+  assert by_name.load_exploration(ENV + f":{N}", seed=2, backend="generalized").metadata["backend"] == "generalized"
+  assert len(calls) == 2  # cached, and told apart from the MJX file
+  with pytest.raises(Exception, match="backend 'warp' is not available"):
+    by_name.default_dataset_path(ENV, N, backend="warp")

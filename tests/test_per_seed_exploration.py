@@ -63,8 +63,8 @@ def test_per_seed_init_is_each_seeds_init_on_its_own_dataset():
 
 
 def fake_loader(calls):
-  def load(name, env=None, seed=0, mjx_solver="brax"):
-    calls.append((str(name).rsplit("/", 1)[-1], seed, mjx_solver))
+  def load(name, env=None, seed=0, mjx_solver="brax", backend="mjx"):
+    calls.append((str(name).rsplit("/", 1)[-1], seed, mjx_solver) + (() if backend == "mjx" else (backend,)))
     return data(env, seed)
   return load
 
@@ -86,6 +86,9 @@ def test_load_dataset_gives_each_seed_its_own_default(monkeypatch, tmp_path):
   assert calls == [("hopper.npz", 0, "brax")] and not ex.per_seed  # a file is every seed's
   assert launch.load_dataset(launch.new_runs("hopper", ["mbpo"], [0], out=str(tmp_path / "d")))[1] is None
   assert calls == [("hopper.npz", 0, "brax")]
+  calls.clear()  # another backend: its own physics too
+  launch.load_dataset(launch.new_runs("pusher", ["lamps"], [0, 1], {"backend": "generalized"}, out=str(tmp_path / "e")))
+  assert calls == [("pusher", 0, "brax", "generalized"), ("pusher", 1, "brax", "generalized")]
 
 
 def test_the_run_records_and_resumes_its_choice(tmp_path):

@@ -22,21 +22,23 @@ from lazyrl.util.cache import cache_dir
 
 
 def cached_dataset_path(env: str, expert_checksum: str, samples: int,
-                        seed: int = experts.DEFAULT_DATASET_SEED, mjx_solver: str = "brax") -> pathlib.Path:
-  solver = "" if mjx_solver == "brax" else f"-{mjx_solver}"
-  return cache_dir() / "exploration" / f"{env}-expert{expert_checksum[:16]}-n{samples}-seed{seed}{solver}.npz"
+                        seed: int = experts.DEFAULT_DATASET_SEED, mjx_solver: str = "brax",
+                        backend: str = "mjx") -> pathlib.Path:
+  physics = ("" if backend == "mjx" else f"-{backend}") + ("" if mjx_solver == "brax" else f"-{mjx_solver}")
+  return cache_dir() / "exploration" / f"{env}-expert{expert_checksum[:16]}-n{samples}-seed{seed}{physics}.npz"
 
 
 def default_dataset_path(env: str, samples: int | None = None, seed: int = experts.DEFAULT_DATASET_SEED,
-                         mjx_solver: str = "brax") -> str:
+                         mjx_solver: str = "brax", backend: str = "mjx") -> str:
   """Path of the cached default dataset of ``env``, built from the shipped expert on first use.
 
   ``samples=None`` is the default size (:func:`lazyrl.datasets.experts.default_samples`); ``seed``
-  the rollout's seed (a run with one dataset per seed asks for its seed's); ``mjx_solver`` the
-  physics the expert is rolled out in (a run with ``mjx_solver="fast"`` gets data of that physics).
-  The file name holds the expert's checksum, the sample count, the seed and a non-default solver,
-  so a changed expert makes a new file. An existing cache file is verified (checksum, env, layout,
-  expert, count, seed, solver) and rebuilt if it fails; the dataset's checksum is verified again by
+  the rollout's seed (a run with one dataset per seed asks for its seed's); ``backend`` and
+  ``mjx_solver`` the physics the expert is rolled out in (a run on the ``generalized`` backend, or
+  with ``mjx_solver="fast"``, gets data of its own physics). The file name holds the expert's
+  checksum, the sample count, the seed and a non-default backend and solver, so a changed expert
+  makes a new file. An existing cache file is verified (checksum, env, layout, expert, count, seed,
+  backend, solver) and rebuilt if it fails; the dataset's checksum is verified again by
   ``read_exploration_file`` on every load. ``pointmaze`` is delegated to
   :mod:`lazyrl.datasets.maze_waypoints` (its waypoint stream does not depend on ``mjx_solver``).
   """
@@ -51,14 +53,19 @@ def default_dataset_path(env: str, samples: int | None = None, seed: int = exper
     samples = experts.default_samples(env)
   if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
     raise ExplorationError(f"samples must be a positive integer, got {samples!r}")
-  registry.check_mjx_solver(mjx_solver, "mjx")
+  spec = registry.get_env_spec(env)
+  if backend not in spec.backends:
+    raise ExplorationError(f"backend {backend!r} is not available for env {env!r}; valid choices: "
+                           f"{', '.join(spec.backends)}")
+  registry.check_mjx_solver(mjx_solver, backend)
   expert = experts.load_expert(env)
-  path = cached_dataset_path(env, expert.checksum, int(samples), int(seed), mjx_solver)
+  path = cached_dataset_path(env, expert.checksum, int(samples), int(seed), mjx_solver, backend)
   if path.exists():
     try:
       _, meta = read_exploration_file(path, env)  # checksum, env and layout verified
       if (meta.get("expert_sha256") == expert.checksum and meta.get("count") == int(samples)
-          and meta.get("seed") == int(seed) and meta.get("mjx_solver", "brax") == mjx_solver):
+          and meta.get("seed") == int(seed) and meta.get("mjx_solver", "brax") == mjx_solver
+          and meta.get("backend", "mjx") == backend):
         return os.fspath(path)
       why = "it was made differently"
     except ExplorationError as e:
@@ -67,7 +74,8 @@ def default_dataset_path(env: str, samples: int | None = None, seed: int = exper
   else:
     experts.log(f"lazyrl: building the exploration dataset of {env} ({samples} transitions, seed "
                 f"{seed}) from its shipped expert; cached at {path}")
-  arrays, meta = experts.make_dataset(expert, int(samples), seed=int(seed), mjx_solver=mjx_solver)
+  arrays, meta = experts.make_dataset(expert, int(samples), seed=int(seed), mjx_solver=mjx_solver,
+                                      backend=backend)
   save_exploration(path, arrays, meta)
   return os.fspath(path)
 
@@ -87,7 +95,8 @@ def is_default_name(name: str | os.PathLike) -> bool:
 
 
 def load_exploration(path_or_env: str | os.PathLike, env: str | None = None,
-                     seed: int = experts.DEFAULT_DATASET_SEED, mjx_solver: str = "brax") -> Exploration:
+                     seed: int = experts.DEFAULT_DATASET_SEED, mjx_solver: str = "brax",
+                     backend: str = "mjx") -> Exploration:
   """Loads an exploration dataset: a file path, or an env name for the shipped default.
 
   Args:
@@ -97,8 +106,8 @@ def load_exploration(path_or_env: str | os.PathLike, env: str | None = None,
       default, optionally with a sample count (``"pointmaze:50000"``).
     env: if given, the dataset must have been made for this env. Required for D4RL-style and
       Minari data, which name no lazyrl env.
-    seed, mjx_solver: for an env name only: the rollout seed of the shipped default and the
-      physics it is rolled out in (:func:`default_dataset_path`); a file is what it is.
+    seed, mjx_solver, backend: for an env name only: the rollout seed of the shipped default and
+      the physics it is rolled out in (:func:`default_dataset_path`); a file is what it is.
   Returns:
     An :class:`Exploration` of JAX arrays for :func:`lazyrl.init`.
   """
@@ -111,6 +120,6 @@ def load_exploration(path_or_env: str | os.PathLike, env: str | None = None,
     if env is not None and env != name:
       raise ExplorationError(f"asked for the default dataset of {name!r} for env {env!r}")
     env = name
-    p = default_dataset_path(name, samples, seed, mjx_solver)
+    p = default_dataset_path(name, samples, seed, mjx_solver, backend)
   arrays, meta = read_exploration_file(p, env)
   return from_arrays(arrays, meta)

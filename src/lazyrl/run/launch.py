@@ -141,22 +141,22 @@ def load_dataset(launch: Launch, source: str | os.PathLike | None = None) -> tup
   default: the env's shipped dataset). A default dataset is rolled out once per seed (seed ``s``
   uses the one rolled out with seed ``s``, each cached and checksummed, as every seeded run of the
   original code rolls out its own), unless ``launch.shared_exploration``; a file is shared by every
-  seed. It is rolled out in the configs' ``mjx_solver``. For a launch with ``sized``, every config
+  seed. It is rolled out in the configs' physics (``backend`` and ``mjx_solver``). For a launch with ``sized``, every config
   using ν gets :func:`expert_size_from_dataset`; the launch returned holds the sized configs.
   """
   if not launch.uses_exploration:
     return launch, None
-  solvers = {c.mjx_solver for c in launch.configs if c.uses_exploration}
-  if len(solvers) > 1:
-    raise LazyRLError(f"the runs use exploration data in different physics (mjx_solver {sorted(solvers)}); "
-                      f"launch them apart")
-  solver = solvers.pop()
+  physics = {(c.backend, c.mjx_solver) for c in launch.configs if c.uses_exploration}
+  if len(physics) > 1:
+    raise LazyRLError(f"the runs use exploration data in different physics ((backend, mjx_solver) "
+                      f"{sorted(physics)}); launch them apart")
+  backend, solver = physics.pop()
   name = os.fspath(source or launch.env)
   if not launch.shared_exploration and is_default_name(name):
-    exploration = stack_seeds([load_exploration(name, env=launch.env, seed=s, mjx_solver=solver)
-                               for s in launch.seeds])
+    exploration = stack_seeds([load_exploration(name, env=launch.env, seed=s, mjx_solver=solver,
+                                                backend=backend) for s in launch.seeds])
   else:
-    exploration = load_exploration(name, env=launch.env, mjx_solver=solver)
+    exploration = load_exploration(name, env=launch.env, mjx_solver=solver, backend=backend)
   if launch.sized:
     configs = tuple(expert_size_from_dataset(c, exploration) if c.uses_exploration else c
                     for c in launch.configs)
