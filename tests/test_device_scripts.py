@@ -159,3 +159,17 @@ def test_tools_bad_input_is_one_line_and_exit_2(script, env, msg, tmp_path):
   r = subprocess.run(["bash", os.path.join(ROOT, "tools", script)], env=dict(e, WORK=str(tmp_path), **env),
                      cwd=tmp_path, capture_output=True, text=True, timeout=60)
   assert r.returncode == 2 and r.stderr.strip().splitlines() == [r.stderr.strip()] and msg in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("args,msg", [
+    ([], "usage: small_tasks.sh run TASK [FIRST_SEED [SEEDS]] | compare TASK"),
+    (["run", "hopper"], "unknown task 'hopper' (valid: inverted_double_pendulum, reacher, pusher)"),
+    (["go", "reacher"], "unknown verb 'go' (valid: run, compare)"),
+    (["run", "reacher", "0", "0"], "FIRST_SEED must be >= 0 and SEEDS >= 1, got '0' '0'"),
+    (["compare", "pusher"], "no runs of pusher under"),
+])
+def test_small_tasks_bad_input_is_one_line_and_exit_2(args, msg, tmp_path):
+  r = subprocess.run(["bash", os.path.join(ROOT, "tools", "small_tasks.sh"), *args],
+                     env=dict(os.environ, RUNS=str(tmp_path / "runs")), cwd=ROOT, capture_output=True,
+                     text=True, timeout=60)
+  assert r.returncode == 2 and r.stderr.strip().splitlines() == [r.stderr.strip()] and msg in r.stderr, r.stderr

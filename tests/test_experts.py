@@ -52,7 +52,8 @@ def test_shipped_expert_parses_and_acts(env):
   spec = registry.get_env_spec(env)
   d = ex.description
   assert d["env"] == env and d["observation_layout"] == spec.observation_layout
-  assert d["backend"] == "mjx" and d["algo"] in expert_training.TRAINERS and d["algo"] in experts.NETWORKS
+  assert d["backend"] in spec.backends and d["algo"] in expert_training.TRAINERS and d["algo"] in experts.NETWORKS
+  assert d["backend"] == ("generalized" if env == "pusher" else "mjx")  # pusher: docs/small_tasks.md
   assert d["training"]["trainer"] == f"brax.training.agents.{d['algo']}.train"
   for k in ("return_mean", "return_std", "episodes"):
     assert k in d["evaluation"]

@@ -8,7 +8,8 @@
 # The small-task comparison (docs/small_tasks.md, results/small-tasks/): LAMPS, MBPO-SysID,
 # MBPO-SysID 2x and MBPO on TASK (inverted_double_pendulum, reacher or pusher), each to the task's
 # num_steps, interleaved epoch by epoch in one train.py process, at the sizes in SIZES below (the
-# same for all four algorithms; MBPO-SysID 2x doubles the rollouts and updates given, as always).
+# same for all four algorithms; MBPO-SysID 2x doubles the rollouts and updates given, as always),
+# pusher on the generalized backend (backend_of).
 # `run` trains seeds FIRST_SEED..FIRST_SEED+SEEDS-1 (default 0 and 5) into $RUNS/TASK/seeds-A-B; run
 # again with the same arguments, it resumes that folder from its last checkpoint. `compare` copies
 # every seeds-* folder's runs (config.json, metrics.csv, curve.png) and log to
@@ -18,6 +19,9 @@
 # train.py flags, e.g. --budget-minutes 100 to stop before an epoch that would end later).
 set -u
 SIZES="--set sac_hidden_size=128 --set num_sac_updates_per_step=5 --set effective_model_rollouts_per_step=100 --set model_hidden_size=128 --set num_epochs_train_model=10"
+# pusher on Brax's generalized backend: MJX's pusher step is 10-100x slower on a CPU at these
+# batches (benchmarks/results/backends_cpu_pusher.json, docs/small_tasks.md).
+backend_of() { [ "$1" = pusher ] && echo "--backend generalized"; }
 ALGOS="lamps mbpo-sysid mbpo-sysid-2x mbpo"
 TASKS="inverted_double_pendulum reacher pusher"
 RUNS=${RUNS:-runs/small-tasks}; RESULTS=${RESULTS:-results/small-tasks}
@@ -33,7 +37,7 @@ case $verb in
     if [ -f "$dir/$task-lamps/config.json" ]; then
       CMD="python scripts/train.py --resume $dir --no-progress ${FLAGS:-}"
     else
-      CMD="python scripts/train.py --env $task --algo $ALGOS --seed $first --seeds $n --out $dir $SIZES --no-progress ${FLAGS:-}"
+      CMD="python scripts/train.py --env $task --algo $ALGOS --seed $first --seeds $n --out $dir $(backend_of "$task") $SIZES --no-progress ${FLAGS:-}"
     fi
     echo "$(date -u +%FT%TZ) commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown): $CMD" >> "$dir.log"
     export PYTHONUNBUFFERED=1

@@ -50,7 +50,7 @@ from lazyrl.util.files import atomic_write_bytes
 from lazyrl.util.jax_utils import strong
 
 EXPERT_ENVS = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid", "inverted_pendulum",
-               "inverted_double_pendulum", "reacher")
+               "inverted_double_pendulum", "reacher", "pusher")
 FORMAT = "lazyrl-expert"
 FORMAT_VERSION = 1
 PARAMS_FILE = "policy.msgpack"
