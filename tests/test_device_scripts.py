@@ -127,10 +127,10 @@ def test_train_experts_gpu_sequential_trains_one_env_at_a_time(tmp_path):
 def test_the_tools_are_in_tools_and_scripts_holds_what_a_user_runs():
   assert sorted(os.path.basename(p) for p in glob.glob(os.path.join(ROOT, "scripts", "*"))) == [
       "compare_runs.py", "exact_domains.py", "make_exploration.py", "train.py"]
-  assert {os.path.basename(p)[:-3] for p in TOOLS} == set(MOVED)
+  assert {os.path.basename(p)[:-3] for p in TOOLS} == set(MOVED) | {"small_tasks"}
   assert os.path.isfile(os.path.join(ROOT, "tools", "README.md"))
   readme = open(os.path.join(ROOT, "tools", "README.md")).read()
-  for name in MOVED + ("parallel_runs",):
+  for name in MOVED + ("parallel_runs", "small_tasks"):
     assert f"`{name}." in readme, name
 
 
