@@ -3,7 +3,7 @@
 The small tasks (docs/small_tasks.md) run one env per seed, vmapped (5 seeds: batch 5; LAMPS's 5
 evaluation episodes per seed: batch 25), so the step's cost at small batches is what an epoch pays
 on a CPU. For each env, backend and ``--batch`` it times a jitted ``lax.scan`` of ``--steps`` env
-steps under uniform random actions (``mjx_solver.rollout_fn``; compile timed apart; median of
+steps under uniform random actions (``mjx_solver.time_rollout``; compile timed apart; median of
 ``--repeats``). One JSON file per run in ``--out`` (default ``benchmarks/results/``).
 
     python benchmarks/backends.py --envs inverted_double_pendulum reacher pusher --batch 1 5 25
@@ -14,9 +14,7 @@ import argparse
 import datetime
 import json
 import os
-import statistics
 import sys
-import time
 
 import jax
 
@@ -24,23 +22,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "src"))
 
 from lazyrl.envs import registry  # noqa: E402
-from common import commit as commit_id, device_name, write_result  # noqa: E402
-from mjx_solver import rollout_fn  # noqa: E402
+from common import commit as commit_id, device_name, write_rows_result  # noqa: E402
+from mjx_solver import time_rollout  # noqa: E402
 
 
 def measure(name: str, backend: str, batch: int, steps: int, repeats: int) -> dict:
-  env = registry.make_env(name, backend)
-  states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
-  roll = rollout_fn(env, steps)
-  t = time.perf_counter()
-  jax.block_until_ready(roll(states, jax.random.PRNGKey(1)))
-  compile_s = time.perf_counter() - t
-  times = []
-  for _ in range(repeats):
-    t = time.perf_counter()
-    jax.block_until_ready(roll(states, jax.random.PRNGKey(1)))
-    times.append(time.perf_counter() - t)
-  run_s = statistics.median(times)
+  compile_s, run_s, _ = time_rollout(registry.make_env(name, backend), batch, steps, repeats)
   return dict(env=name, backend=backend, batch=batch, steps=steps, compile_s=round(compile_s, 3),
               run_s=round(run_s, 5), ms_per_step=round(1000 * run_s / steps, 3),
               env_steps_per_s=round(batch * steps / run_s, 1))
@@ -74,10 +61,9 @@ def main(argv=None) -> int:
   result = dict(benchmark="backends", device=device_name(), jax_version=jax.__version__,
                 commit=commit_id(), date=datetime.date.today().isoformat(), host_cpus=os.cpu_count(),
                 config=dict(envs=args.envs, backends=args.backends, batch=args.batch, steps=args.steps,
-                            repeats=args.repeats), rows=rows)
-  dev = "cpu" if result["device"] == "cpu" else "gpu"
-  path = write_result(args.out, f"backends_{dev}{('_' + args.tag) if args.tag else ''}.json", result)
-  print(json.dumps(dict(path=path, rows=len(rows))))
+                            repeats=args.repeats), rows=rows,
+                command=" ".join(["python", "benchmarks/backends.py"] + (argv if argv is not None else sys.argv[1:])))
+  write_rows_result(args.out, "backends", args.tag, result)
   return 0
 
 

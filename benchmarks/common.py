@@ -35,6 +35,15 @@ def write_result(out_dir: str, name: str, result: dict) -> str:
   return path
 
 
+def write_rows_result(out_dir: str, benchmark: str, tag: str, result: dict) -> str:
+  """Writes ``result`` (with its ``device`` and ``rows``) as ``<benchmark>_<cpu|gpu>[_<tag>].json``
+  and prints its path and row count."""
+  dev = "cpu" if result["device"] == "cpu" else "gpu"
+  path = write_result(out_dir, f"{benchmark}_{dev}{('_' + tag) if tag else ''}.json", result)
+  print(json.dumps(dict(path=path, rows=len(result["rows"]))))
+  return path
+
+
 def device_name() -> str:
   d = jax.devices()[0]
   return "cpu" if d.platform == "cpu" else d.device_kind

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import statistics
 import sys
@@ -27,7 +26,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "src"))
 
 from lazyrl.envs import registry  # noqa: E402
-from iteration_time import commit as commit_id, device_name, write_result  # noqa: E402  (same labels as every benchmark)
+from common import commit as commit_id, device_name, write_rows_result  # noqa: E402  (same labels as every benchmark)
 
 
 def rollout_fn(env, steps: int):
@@ -44,19 +43,24 @@ def rollout_fn(env, steps: int):
   return jax.jit(roll)
 
 
-def measure(name: str, solver: str, batch: int, steps: int, repeats: int):
-  env = registry.make_env(name, "mjx", solver)
+def time_rollout(env, batch: int, steps: int, repeats: int):
+  """``(compile_s, median run_s, (rewards, observations))`` of :func:`rollout_fn` from ``batch``
+  reset states: the first call (compile and run) timed apart, then ``repeats`` timed calls."""
   states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
   roll = rollout_fn(env, steps)
   t = time.perf_counter()
   out = jax.block_until_ready(roll(states, jax.random.PRNGKey(1)))
   compile_s = time.perf_counter() - t
   times = []
-  for i in range(repeats):
+  for _ in range(repeats):
     t = time.perf_counter()
     jax.block_until_ready(roll(states, jax.random.PRNGKey(1)))
     times.append(time.perf_counter() - t)
-  run_s = statistics.median(times)
+  return compile_s, statistics.median(times), out
+
+
+def measure(name: str, solver: str, batch: int, steps: int, repeats: int):
+  compile_s, run_s, out = time_rollout(registry.make_env(name, "mjx", solver), batch, steps, repeats)
   return dict(env=name, mjx_solver=solver, batch=batch, steps=steps, compile_s=round(compile_s, 3),
               run_s=round(run_s, 5), env_steps_per_s=round(batch * steps / run_s, 1)), out
 
@@ -97,9 +101,7 @@ def main(argv=None) -> int:
                 commit=commit_id(), date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                 fast_options={k: int(v) for k, v in registry.FAST_MJX_OPTIONS.items()}, rows=rows,
                 command=" ".join(["python", "benchmarks/mjx_solver.py"] + (argv if argv is not None else sys.argv[1:])))
-  dev = "cpu" if result["device"] == "cpu" else "gpu"
-  path = write_result(args.out, f"mjx_solver_{dev}{('_' + args.tag) if args.tag else ''}.json", result)
-  print(json.dumps(dict(path=path, rows=len(rows))))
+  write_rows_result(args.out, "mjx_solver", args.tag, result)
   return 0
 
 
