@@ -62,6 +62,15 @@ def test_per_seed_init_is_each_seeds_init_on_its_own_dataset():
   assert any(not np.array_equal(r[0], r[1]) for r in rows if r.ndim > 1)
 
 
+def test_init_of_one_seed_refuses_stacked_datasets():
+  """``lazyrl.init`` makes one seed's state: a stacked dataset is a one-line error naming the ways
+  to map over the seeds, not a shape mismatch deep inside."""
+  import lazyrl  # pylint: disable=import-outside-toplevel
+  config = tiny_config("pointmaze")
+  with pytest.raises(ExplorationError, match=r"one dataset per seed \(2 seeds\).*init_seeds"):
+    lazyrl.init(config, jax.random.key(0), stack_seeds([data("pointmaze", s) for s in range(2)]))
+
+
 def fake_loader(calls):
   def load(name, env=None, seed=0, mjx_solver="brax", backend="mjx"):
     calls.append((str(name).rsplit("/", 1)[-1], seed, mjx_solver) + (() if backend == "mjx" else (backend,)))

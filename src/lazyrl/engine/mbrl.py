@@ -137,6 +137,12 @@ def _nu_arrays(config, spec, exploration: Exploration | None) -> dict[str, jax.A
     raise ExplorationError(f"algo {config.algo!r} needs an exploration dataset; pass lazyrl.load_exploration(...)")
   if exploration.env and exploration.env != config.env:
     raise ExplorationError(f"exploration dataset is for env {exploration.env!r}, not {config.env!r}")
+  if exploration.per_seed:  # stacked by datasets.format.stack_seeds; under vmap each seed sees its own
+    raise ExplorationError(
+        f"exploration holds one dataset per seed ({exploration.observations.shape[0]} seeds) and init "
+        f"makes one seed's state: map over the seeds (lazyrl.run.runner.init_seeds, or "
+        f"jax.vmap(lazyrl.init, in_axes=(None, 0, 0))) or pass one seed's dataset "
+        f"(jax.tree.map(lambda a: a[k], exploration))")
   have = exploration.observations.shape[0]
   if have < n:
     raise ExplorationError(
