@@ -332,7 +332,8 @@ _MBPO_POINTMAZE = dict(model_wd=1e-5, rollout_schedule=(20, 150, 1, 1), sac_targ
 
 
 def preset(env: str, algo: str = "lamps", sysid_preset: str = "paper") -> dict[str, Any]:
-  """The docs/algorithm.md §1.2 field values of ``(env, algo)`` before user overrides."""
+  """The docs/algorithm.md §1.2 field values of ``(env, algo)`` before user overrides (for
+  ``mbpo-sysid-2x`` MBPO-SysID's; :func:`make_config` doubles :data:`_DOUBLED_BY_2X` after them)."""
   if env not in _ENV:
     raise LazyRLError(f"no hyperparameter preset for env {env!r}; valid choices: {', '.join(_ENV)}")
   if algo not in ALGOS:
@@ -352,8 +353,6 @@ def preset(env: str, algo: str = "lamps", sysid_preset: str = "paper") -> dict[s
       values.update(_MBPO_POINTMAZE)
   else:
     steps, rollouts, updates = (_SYSID_PAPER if sysid_preset == "paper" else _SYSID_REPO)[env]
-    if algo == "mbpo-sysid-2x":
-      rollouts, updates = 2 * rollouts, 2 * updates
   values.update(num_steps=steps, effective_model_rollouts_per_step=rollouts,
                 num_sac_updates_per_step=updates)
   return values
@@ -480,10 +479,9 @@ def make_config(env: str, algo: str = "lamps", **overrides: Any) -> Config:
       raise LazyRLError(f"pass {fixed!r} positionally to make_config, not as an override")
   values = preset(env, algo, overrides.get("sysid_preset", "paper"))
   values.update(overrides)
-  if algo == "mbpo-sysid-2x":  # 2x is relative to MBPO-SysID: given counts are doubled too
-    values.update({k: 2 * overrides[k] for k in _DOUBLED_BY_2X if k in overrides
-                   and isinstance(overrides[k], int) and not isinstance(overrides[k], bool)})
   values = {k: _coerce(k, v) for k, v in values.items()}
+  if algo == "mbpo-sysid-2x":  # 2x is relative to MBPO-SysID: preset or given, its counts double
+    values.update({k: 2 * values[k] for k in _DOUBLED_BY_2X})
   return validate(Config(env=env, algo=algo, **values))
 
 
