@@ -18,7 +18,7 @@
 # Environment: RUNS (default runs/small-tasks), RESULTS (default results/small-tasks), FLAGS (more
 # train.py flags, e.g. --budget-minutes 100 to stop before an epoch that would end later).
 set -u
-SIZES="--set sac_hidden_size=128 --set num_sac_updates_per_step=5 --set effective_model_rollouts_per_step=100 --set model_hidden_size=128 --set num_epochs_train_model=10"
+SIZES="--set sac_hidden_size=128 --set num_sac_updates_per_step=5 --set effective_model_rollouts_per_step=100 --set model_hidden_size=64 --set num_epochs_train_model=5"
 # pusher on Brax's generalized backend: MJX's pusher step is 10-100x slower on a CPU at these
 # batches (benchmarks/results/backends_cpu_pusher.json, docs/small_tasks.md).
 backend_of() { [ "$1" = pusher ] && echo "--backend generalized"; }
