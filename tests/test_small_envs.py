@@ -114,3 +114,27 @@ def test_every_small_env_traces_a_lamps_epoch(name):
   compiled epoch runs and learns in tests/test_learning.py (inverted_pendulum) and in the small-task
   runs of results/small-tasks/."""
   assert_epoch_traces(name)
+
+
+def test_evaluation_return_stops_at_the_first_done():
+  """``evaluate``'s return against a plain loop that stops at the episode's end (float64 sum):
+  the ended episodes, which step their start state instead, add nothing after their last step."""
+  from lazyrl.engine import mbrl  # pylint: disable=import-outside-toplevel
+  cfg = lazyrl.make_config("inverted_double_pendulum", "mbpo", episode_length=200, sac_hidden_size=32,
+                           model_hidden_size=16)
+  state = mbrl.init(cfg, jax.random.key(3), None)
+  key = jax.random.key(7)
+  got = np.asarray(jax.jit(lambda s, k: mbrl.evaluate(cfg, s, k, 4)["returns"])(state, key))
+  c = mbrl.components(cfg)
+  step = jax.jit(lambda s: c.env.step(s, c.networks.mean_action(state.sac.actor_params, s.obs[None])[0]))
+  want, lengths = [], []
+  for k in jax.random.split(key, 4):
+    s, total, t = mbrl.reset_env(cfg, k), 0.0, 0
+    while t < cfg.episode_length:
+      s, t = step(s), t + 1
+      total += float(s.reward)
+      if float(s.done) > 0.5:
+        break
+    want.append(total); lengths.append(t)
+  assert min(lengths) < cfg.episode_length  # the untrained policy ends episodes early
+  np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)

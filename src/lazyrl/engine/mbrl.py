@@ -441,14 +441,20 @@ def evaluate(config, state: TrainingState, key: jax.Array, episodes: int) -> Met
   actor_params = state.sac.actor_params
 
   def episode(k):
+    start = reset_env(config, k)
+
     def step(carry, _):
       s, alive, ret = carry
+      # An ended episode steps its start state instead, and the result is not counted (``alive``):
+      # the terminal states (a fallen pendulum with the cart at its rail's end) can take the
+      # physics' solver many times longer per step than any state of a live episode.
+      s = tree_where(alive, s, start)
       a = c.networks.mean_action(actor_params, s.obs[None])[0]
       s = strong(c.env.step(s, a))
       ret = ret + jnp.where(alive, s.reward, 0.0)
       return (s, alive & (s.done < 0.5), ret), None
 
-    (_, _, ret), _ = jax.lax.scan(step, (reset_env(config, k), jnp.bool_(True), jnp.float32(0)),
+    (_, _, ret), _ = jax.lax.scan(step, (start, jnp.bool_(True), jnp.float32(0)),
                                   None, length=config.episode_length)
     return ret
 
