@@ -267,3 +267,19 @@ def test_lamps_mm_floor_units_and_fit_benchmark(tmp_path):
   assert r["per_fit_value_targets"] and r["lamps"]["model_epochs"] == r["lamps_mm"]["model_epochs"] == 2
   assert r["mm_over_lamps"] == r["lamps_mm"]["fit_s"] / r["lamps"]["fit_s"] > 0
   assert mm_fit_time.main(["--env", "pointmaze", "--set", "mm_weight=0", "--out", str(tmp_path)]) == 2
+
+
+def test_evaluation_benchmark_times_each_env_and_rejects_bad_input(tmp_path, capsys):
+  import evaluation  # noqa: E402
+  argv = ["--envs", "inverted_pendulum", "--seeds", "2", "--episodes", "2", "--repeats", "1",
+          "--set", "episode_length=20", "--set", "sac_hidden_size=8", "--out", str(tmp_path)]
+  assert evaluation.main(argv) == 0
+  res = json.load(open(tmp_path / "evaluation_cpu.json"))
+  (row,) = res["rows"]
+  assert res["commit"] and res["config"]["overrides"] == {"episode_length": 20, "sac_hidden_size": 8}
+  assert (row["env"], row["seeds"], row["episodes"], row["episode_length"]) == ("inverted_pendulum", 2, 2, 20)
+  assert row["run_s"] > 0 and np.isfinite(row["mean_return"])
+  for bad, needle in ((["--seeds", "0"], "must be >= 1"), (["--set", "nope=1"], "unknown config field 'nope'")):
+    with pytest.raises(SystemExit) as e:
+      evaluation.main(bad)
+    assert e.value.code == 2 and needle in capsys.readouterr().err
