@@ -441,21 +441,18 @@ def evaluate(config, state: TrainingState, key: jax.Array, episodes: int) -> Met
   actor_params = state.sac.actor_params
 
   def episode(k):
-    start = reset_env(config, k)
-
-    def step(carry, _):
-      s, alive, ret = carry
-      # An ended episode steps its start state instead, and the result is not counted (``alive``):
-      # the terminal states (a fallen pendulum with the cart at its rail's end) can take the
-      # physics' solver many times longer per step than any state of a live episode.
-      s = tree_where(alive, s, start)
+    def step(carry):
+      s, ret, t = carry
       a = c.networks.mean_action(actor_params, s.obs[None])[0]
       s = strong(c.env.step(s, a))
-      ret = ret + jnp.where(alive, s.reward, 0.0)
-      return (s, alive & (s.done < 0.5), ret), None
+      return s, ret + s.reward, t + 1
 
-    (_, _, ret), _ = jax.lax.scan(step, (start, jnp.bool_(True), jnp.float32(0)),
-                                  None, length=config.episode_length)
+    # Steps until the episode ends (done) or reaches episode_length. Vmapped over episodes and
+    # seeds, the loop runs until the last of them ends and holds the ended ones as they were: a
+    # batch whose episodes all end early (an untrained policy) stops early, instead of stepping
+    # every ended episode on to the full length.
+    live = lambda carry: (carry[0].done < 0.5) & (carry[2] < config.episode_length)
+    _, ret, _ = jax.lax.while_loop(live, step, (reset_env(config, k), jnp.float32(0), jnp.int32(0)))
     return ret
 
   returns = jax.vmap(episode)(jax.random.split(key, episodes))
