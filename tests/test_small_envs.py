@@ -118,7 +118,7 @@ def test_every_small_env_traces_a_lamps_epoch(name):
 
 def test_evaluation_return_stops_at_the_first_done():
   """``evaluate``'s return against a plain loop that stops at the episode's end (float64 sum):
-  an episode adds nothing after its first done, and a batch with an early end still runs the others."""
+  an episode adds nothing after its first done, while the batch runs on for the other episodes."""
   from lazyrl.engine import mbrl  # pylint: disable=import-outside-toplevel
   cfg = lazyrl.make_config("inverted_double_pendulum", "mbpo", episode_length=200, sac_hidden_size=32,
                            model_hidden_size=16)
