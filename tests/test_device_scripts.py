@@ -162,10 +162,11 @@ def test_tools_bad_input_is_one_line_and_exit_2(script, env, msg, tmp_path):
 
 
 @pytest.mark.parametrize("args,msg", [
-    ([], "usage: small_tasks.sh run TASK [FIRST_SEED [SEEDS]] | compare TASK"),
+    ([], "usage: small_tasks.sh run TASK [FIRST_SEED [SEEDS [ALGO]]] | compare TASK"),
     (["run", "hopper"], "unknown task 'hopper' (valid: inverted_double_pendulum, reacher, pusher)"),
     (["go", "reacher"], "unknown verb 'go' (valid: run, compare)"),
     (["run", "reacher", "0", "0"], "FIRST_SEED must be >= 0 and SEEDS >= 1, got '0' '0'"),
+    (["run", "reacher", "0", "5", "sac"], "unknown algorithm 'sac' (valid: lamps, mbpo-sysid, mbpo-sysid-2x, mbpo)"),
     (["compare", "pusher"], "no runs of pusher under"),
 ])
 def test_small_tasks_bad_input_is_one_line_and_exit_2(args, msg, tmp_path):
