@@ -47,7 +47,6 @@ def measure(config, seeds: int, episodes: int, repeats: int) -> dict:
   run_s = statistics.median(times)
   return dict(env=config.env, seeds=seeds, episodes=episodes, episode_length=config.episode_length,
               compile_s=round(compile_s, 3), run_s=round(run_s, 4), times_s=[round(t, 4) for t in times],
-              ms_per_step=round(1000 * run_s / config.episode_length, 3),
               mean_return=round(float(returns.mean()), 3))
 
 
