@@ -9,7 +9,9 @@ after the 1000 that go into the model buffer). Every epoch ends with one mean-ac
 episode per seed (1000 steps, the return is the number of steps the pole stays up).
 
 The statistic is the mean over seeds of the best evaluation return each seed reached within the
-run's real steps (:func:`best_mean`). Measured on a 2-core CPU (eval returns of seeds 0, 1, 2):
+run's real steps (:func:`best_mean`); a run stops at the first epoch that reaches its threshold
+(the statistic never decreases, so the verdict is the full run's). Measured on a 2-core CPU (eval
+returns of seeds 0, 1, 2):
 
 * LAMPS must reach :data:`LAMPS_THRESHOLD` (900 of 1000). Measured: 1000 (every seed 1000 by 1000
   real steps: seeds 0 and 1 after 750, seed 2 after 1000; all three at 1000 after 1250 and 2000;
@@ -24,8 +26,8 @@ run's real steps (:func:`best_mean`). Measured on a 2-core CPU (eval returns of 
 
 With the disadvantage loss's sign flipped (``lazyrl.engine.disadvantage``, a copy of the package
 on ``PYTHONPATH``) ``test_lamps_learns`` fails: measured 5.3, every seed at 3-7 in every epoch.
-The whole file: 6.1 minutes on a 2-core CPU shared with other processes (255 s of CPU time),
-with XLA's persistent compilation cache warm; 11 minutes with it cold.
+The whole file: 195-485 s in the full suite on a 2-core CPU, cold compilation cache, as the host's
+load varies (docs/small_tasks.md, "The learning test").
 """
 from __future__ import annotations
 
@@ -51,18 +53,25 @@ MBPO_THRESHOLD = 50.0
 
 
 @functools.lru_cache(maxsize=None)
-def curve(algo: str, epochs: int | None = None, **overrides) -> np.ndarray:
-  """Evaluation returns, shape ``(epochs, seeds)``, of ``algo`` with :data:`SMALL`."""
+def curve(algo: str, epochs: int | None = None, stop_at: float | None = None, **overrides) -> np.ndarray:
+  """Evaluation returns, shape ``(epochs run, seeds)``, of ``algo`` with :data:`SMALL`.
+
+  With ``stop_at`` the run ends after the first epoch at which :func:`best_mean` reaches it: the
+  statistic never decreases, so a test of ``best_mean >= stop_at`` over the whole run passes or
+  fails exactly as over these epochs. ``LAZYRL_LEARNING_LOG`` (a path: one JSON line per run, the
+  curve measured) always runs every epoch."""
   config = lazyrl.make_config(ENV, algo, **(SMALL | overrides))
   exploration = lazyrl.load_exploration(f"{ENV}:2000") if config.uses_exploration else None
   states = runner.make_init(config)(runner.seed_keys(SEEDS), exploration)
   epoch = runner.make_epoch(config)
+  log = os.environ.get("LAZYRL_LEARNING_LOG")
   returns = []
   for _ in range(config.num_epochs if epochs is None else epochs):
     states, metrics = epoch(states)
     returns.append(np.asarray(jax.device_get(metrics["eval_return"])))
+    if stop_at is not None and not log and best_mean(np.stack(returns)) >= stop_at:
+      break
   out = np.stack(returns)
-  log = os.environ.get("LAZYRL_LEARNING_LOG")  # a path: one JSON line per run, the curve measured
   if log:
     with open(log, "a") as f:
       f.write(json.dumps({"algo": algo, "overrides": overrides, "returns": out.round(1).tolist()}) + "\n")
@@ -75,7 +84,7 @@ def best_mean(returns: np.ndarray) -> float:
 
 
 def test_lamps_learns():
-  returns = curve("lamps")
+  returns = curve("lamps", stop_at=LAMPS_THRESHOLD)
   assert best_mean(returns) >= LAMPS_THRESHOLD, returns
 
 
@@ -85,5 +94,5 @@ def test_lamps_without_actor_updates_does_not_learn():
 
 
 def test_mbpo_learns():
-  returns = curve("mbpo")
+  returns = curve("mbpo", stop_at=MBPO_THRESHOLD)
   assert best_mean(returns) >= MBPO_THRESHOLD, returns

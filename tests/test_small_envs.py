@@ -122,14 +122,15 @@ def test_evaluation_return_stops_at_the_first_done():
   from lazyrl.engine import mbrl  # pylint: disable=import-outside-toplevel
   cfg = lazyrl.make_config("inverted_double_pendulum", "mbpo", episode_length=200, sac_hidden_size=32,
                            model_hidden_size=16)
-  state = mbrl.init(cfg, jax.random.key(3), None)
+  state = jax.jit(lambda k: mbrl.init(cfg, k, None))(jax.random.key(3))
   key = jax.random.key(7)
   got = np.asarray(jax.jit(lambda s, k: mbrl.evaluate(cfg, s, k, 4)["returns"])(state, key))
   c = mbrl.components(cfg)
   step = jax.jit(lambda s: c.env.step(s, c.networks.mean_action(state.sac.actor_params, s.obs[None])[0]))
+  reset = jax.jit(lambda k: mbrl.reset_env(cfg, k))
   want, lengths = [], []
   for k in jax.random.split(key, 4):
-    s, total, t = mbrl.reset_env(cfg, k), 0.0, 0
+    s, total, t = reset(k), 0.0, 0
     while t < cfg.episode_length:
       s, t = step(s), t + 1
       total += float(s.reward)
