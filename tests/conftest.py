@@ -3,7 +3,7 @@ that keeps long-lived test workers under Linux's memory-map limit.
 
 Compiling an MJX epoch dominates the suite's time on a 2-core machine, so tests share compiled
 programs (``engine_helpers`` caches them per config), XLA's backend optimisation is turned down
-and XLA:CPU's older emitters are used where this jaxlib has them (:data:`OLDER_EMITTERS`).
+and XLA:CPU's older emitters are used where this jaxlib has them (``tests/xla_flags.py``).
 
 **Memory maps.** XLA:CPU links every compiled program into the process through LLVM ORC, which
 maps each of its sections separately: one tiny-config epoch program holds about 4,300 mappings
@@ -18,30 +18,12 @@ programs are then recompiled, or loaded from the persistent cache, when needed a
 """
 import gc
 import os
-import subprocess
-import sys
 
-# XLA:CPU compile flags for the tests (their tiny configs run in milliseconds either way). The
-# fusion emitters, XLA:CPU's default code generator, compile a tiny-config init and epoch
-# 2.2-2.3x slower than the older emitters they replaced (one core of a 2-core CPU: pointmaze 48 -> 21 s,
-# halfcheetah 100 -> 45 s; the epochs run as fast: benchmarks/compile_flags.py), and compiling is
-# most of the suite's time.
-FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-OLDER_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
-
-
-def xla_accepts(flags: str) -> bool:
-  """Whether this jaxlib's XLA starts under ``flags``: it aborts the process on a flag it does not
-  know, and a later XLA may drop the older emitters' switch (tried once, in a subprocess)."""
-  probe = "import jax.numpy as jnp; jnp.zeros(1).block_until_ready()"
-  env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
-  return subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True).returncode == 0
-
+from xla_flags import suite_flags
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 if "XLA_FLAGS" not in os.environ:  # set once in pytest's main process; xdist workers inherit it
-  with_older = f"{FAST_COMPILE} {OLDER_EMITTERS}"
-  os.environ["XLA_FLAGS"] = with_older if xla_accepts(with_older) else FAST_COMPILE
+  os.environ["XLA_FLAGS"] = suite_flags()
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 import jax  # noqa: E402
