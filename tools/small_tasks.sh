@@ -50,7 +50,7 @@ case $verb in
     else
       CMD="$PY scripts/train.py --env $task --algo $algos --seed $first --seeds $n --out $out $(backend_of "$task") $SIZES --no-progress ${FLAGS:-}"
     fi
-    echo "$(date -u +%FT%TZ) commit ${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}: $CMD" >> "$log"
+    echo "$(date -u +%FT%TZ) commit ${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}: ${XLA_FLAGS:+XLA_FLAGS=$XLA_FLAGS }$CMD" >> "$log"
     export PYTHONUNBUFFERED=1
     $CMD 2>&1 | grep --line-buffered -v -i "warp" >> "$log"
     rc=${PIPESTATUS[0]}; echo "$(date -u +%FT%TZ) rc $rc" >> "$log"; exit "$rc" ;;
