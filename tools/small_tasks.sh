@@ -20,7 +20,8 @@
 # $RESULTS/TASK/seeds-A-B/ and merges them (scripts/compare_runs.py: one entry per algorithm, the
 # union of the seeds) into $RESULTS/TASK/compare.md and compare.png.
 # Environment: RUNS (default runs/small-tasks), RESULTS (default results/small-tasks), FLAGS (more
-# train.py flags, e.g. --budget-minutes 100 to stop before an epoch that would end later).
+# train.py flags, e.g. --budget-minutes 100 to stop before an epoch that would end later); XLA_FLAGS,
+# when set, is written into the log beside the command.
 set -u
 . "$(dirname "$0")/device_site.sh"   # a GPU host without a package index: .whl/ -> .site/
 PY=python; command -v python >/dev/null || PY=python3
