@@ -1,5 +1,5 @@
-"""lamps_step: its counts on halfcheetah; vmap over seeds = single seeds, one trace, resume and every
-algorithm on pointmaze (the cheapest epoch to compile)."""
+"""lamps_step: its counts on hopper (a contact env whose episodes end early); vmap over seeds = single
+seeds, one trace, resume and every algorithm on pointmaze (the cheapest epoch to compile)."""
 import jax
 import numpy as np
 import pytest
@@ -15,7 +15,7 @@ SEEDS = [0, 1, 2]
 
 @pytest.fixture(scope="module")
 def lamps_cfg():
-  return tiny_config("halfcheetah", "lamps")
+  return tiny_config("hopper", "lamps")
 
 
 def _epochs(config, states, n, fn):
@@ -51,7 +51,9 @@ def test_vmap_over_seeds_equals_single_seed_calls():
 
 
 def test_metrics_and_counts(lamps_cfg):
-  ex = exploration("halfcheetah")
+  """The counts of one epoch, on the one locomotion env that is compiled and run in the suite (the
+  others are traced in test_envs.py): hopper, whose episodes end early, so resets happen mid-epoch."""
+  ex = exploration("hopper")
   state = single_init(lamps_cfg, jax.random.key(5), ex)
   # docs/algorithm.md §1.5 setup: 10 initial exploration steps + 10 ν rows in D; 10 in the real data
   assert int(state.model_data.size) == 20 and int(state.real_data.size) == 10
@@ -60,7 +62,7 @@ def test_metrics_and_counts(lamps_cfg):
               "alpha", "entropy", "rollout_length"} | set(pdam.METRICS)
   assert required <= set(m)
   assert all(np.isfinite(float(v)) for v in m.values())
-  assert float(m["env_steps"]) == 20 and float(m["nonfinite"]) == 0
+  assert float(m["env_steps"]) == 20 and float(m["nonfinite"]) == 0 and float(m["sac_updates"]) > 0
   # per real step: 1 on-policy + 1 ν sample into D, 1 into the real data
   assert int(state.model_data.size) == 20 + 2 * 20 and int(state.real_data.size) == 10 + 20
   # fits every 5 steps (freq_train_model / 2): 4 rollout batches of 40, but the SAC buffer holds

@@ -1,4 +1,5 @@
-"""Environments (docs/algorithm.md §1.1): layouts, termination functions, the fast MJX reset, one LAMPS epoch traced each (compiled and run for hopper)."""
+"""Environments (docs/algorithm.md §1.1): layouts, termination functions, the fast MJX reset, one LAMPS epoch traced each
+(compiled and run for hopper in test_engine.py)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 from lazyrl.envs import locomotion, registry
 from lazyrl.util.jax_utils import strong
 
-from engine_helpers import assert_epoch_traces, exploration, single_init, single_step, tiny_config
+from engine_helpers import assert_epoch_traces
 
 SIZES = {"halfcheetah": (17, 6), "hopper": (11, 3), "walker2d": (17, 6), "ant": (27, 8),
          "humanoid": (45, 17), "pointmaze": (4, 2)}
@@ -102,11 +103,5 @@ def test_every_env_traces_a_lamps_epoch(name):
   assert_epoch_traces(name, **({"episode_length": 15, "epoch_length": 20} if name == "pointmaze" else {}))
 
 
-# Compiled and run: a terminating locomotion env (halfcheetah: tests/test_engine.py; pointmaze in
-# most run tests; walker2d, ant and humanoid are traced above and compile in the benchmarks)
-def test_hopper_runs_a_lamps_epoch():
-  cfg = tiny_config("hopper", "lamps")
-  state = single_init(cfg, jax.random.key(0), exploration("hopper"))
-  state, m = single_step(cfg, state)
-  assert all(np.isfinite(float(v)) for v in m.values()), m
-  assert float(m["env_steps"]) == 20 and float(m["sac_updates"]) > 0
+# Compiled and run: hopper, a terminating locomotion env, in tests/test_engine.py (its counts);
+# pointmaze in most run tests; the others are traced above and compile in the benchmarks.
