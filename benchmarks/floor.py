@@ -199,37 +199,55 @@ def unit_functions(config):
           "mm_real_values": (mm_real_values, lambda st: jnp.float32(0), 5)}
 
 
+def prepare_states(states):
+  """``(filled, unfilled_model_data)``: the states with every ring counted as full (the units'
+  read-only input), and the model data as given (for the units whose work follows its size)."""
+  filled = states.replace(rollouts=jax.vmap(_filled)(states.rollouts),
+                          model_data=jax.vmap(_filled)(states.model_data),
+                          real_data=jax.vmap(_filled)(states.real_data))
+  return filled, states.model_data
+
+
+def unit_program(config, prepared, name: str, iters: int | None = None):
+  """One unit's scan, compiled: ``(compiled, fresh, unit_states, iterations)``.
+
+  ``compiled(unit_states, fresh(), key)`` runs ``iterations`` iterations of the unit (vmapped over
+  the seeds) with its carry donated; ``prepared`` is :func:`prepare_states`'s output.
+  """
+  from lazyrl.util.jax_utils import matmul_precision  # pylint: disable=import-outside-toplevel
+  states, unfilled_model_data = prepared
+  seeds = int(states.env_steps.shape[0])
+  fn, pick, default_iters = unit_functions(config)[name]
+  iters = default_iters if iters is None else iters
+  # model_epoch's work follows the data the fit really holds (its holdout score runs over the
+  # filled validation slots): timed at the given states' model-data size, not the ring's capacity.
+  unit_states = (states.replace(model_data=unfilled_model_data) if name in ("model_epoch", "mm_real_values")
+                 else states)
+
+  def run(states, carry, key):
+    def body(c, k):
+      return jax.vmap(fn)(states, c, jax.random.split(k, seeds)), None
+    with matmul_precision(config):  # as lamps_step traces them
+      return jax.lax.scan(body, carry, jax.random.split(key, iters))[0]
+
+  fresh = lambda: jax.tree.map(jnp.copy, jax.vmap(pick)(unit_states))  # donated: written in place
+  compiled = jax.jit(run, donate_argnums=1).lower(unit_states, fresh(), jax.random.key(0)).compile()
+  return compiled, fresh, unit_states, iters
+
+
 def measure_units(config, states, reps: int = 5, units=None, log=sys.stderr) -> dict[str, dict]:
   """Times every unit on ``states`` (the vmapped initial states of the seeds).
 
   Returns ``{unit: {"per_iteration_s", "compile_s", "iterations", "times_s"}}``: the median over
   ``reps`` runs of the scan, divided by its iteration count.
   """
-  from lazyrl.util.jax_utils import matmul_precision  # pylint: disable=import-outside-toplevel
   units = default_units(config) if units is None else units
   seeds = int(states.env_steps.shape[0])
-  unfilled_model_data = states.model_data
-  states = states.replace(rollouts=jax.vmap(_filled)(states.rollouts),
-                          model_data=jax.vmap(_filled)(states.model_data),
-                          real_data=jax.vmap(_filled)(states.real_data))
-  fns = unit_functions(config)
+  prepared = prepare_states(states)
   out = {}
   for name in units:
-    fn, pick, iters = fns[name]
-    # model_epoch's work follows the data the fit really holds (its holdout score runs over the
-    # filled validation slots): timed at the given states' model-data size, not the ring's capacity.
-    unit_states = (states.replace(model_data=unfilled_model_data) if name in ("model_epoch", "mm_real_values")
-                   else states)
-
-    def run(states, carry, key, fn=fn, iters=iters):
-      def body(c, k):
-        return jax.vmap(fn)(states, c, jax.random.split(k, seeds)), None
-      with matmul_precision(config):  # as lamps_step traces them
-        return jax.lax.scan(body, carry, jax.random.split(key, iters))[0]
-
-    fresh = lambda: jax.tree.map(jnp.copy, jax.vmap(pick)(unit_states))  # donated: written in place
     t0 = time.perf_counter()
-    compiled = jax.jit(run, donate_argnums=1).lower(unit_states, fresh(), jax.random.key(0)).compile()
+    compiled, fresh, unit_states, iters = unit_program(config, prepared, name)
     compile_s = time.perf_counter() - t0
     jax.block_until_ready(compiled(unit_states, fresh(), jax.random.key(1)))  # warm-up
     times = []
