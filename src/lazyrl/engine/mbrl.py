@@ -416,18 +416,28 @@ def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[T
 def lamps_step_seeds(config, states: TrainingState, progress_every: int = 0) -> tuple[TrainingState, Metrics]:
   """``jax.vmap(lamps_step, in_axes=(None, 0))`` for seeds that share one clock (the runner's case).
 
-  Every seed of a run is at the same epoch, so the epoch counter is taken from seed 0 and passed
-  unbatched: the rollout length and the rollout-buffer capacity become unbatched too, and the
-  branched-rollout loop runs as a plain loop. (With a batched trip count, ``vmap`` turns a loop
-  into a ``while`` that selects between the new and the old carry on every trip, i.e. copies the
-  whole rollout buffer.) Same numbers as the plain vmap; the states' layout is unchanged. The seed
-  axis is named ``numerics.SEED_AXIS`` (the testing aid's ``inject_nonfinite_seed`` reads it).
+  Every seed of a run is at the same epoch and has made the same number of real steps, so the
+  epoch counter and the write pointers, sizes and capacities of ``model_data`` and ``real_data``
+  (which grow by the same rows per step in every seed) are taken from seed 0 and passed
+  unbatched. The rollout length and the rollout-buffer capacity become unbatched too, and so do
+  the trip counts that follow the data's size: the branched-rollout loop, a fit's minibatch loop
+  and its holdout score run as plain loops. (With a batched trip count, ``vmap`` turns a loop into
+  a ``while`` that selects between the new and the old carry on every trip: the rollout buffer on
+  every rollout step, the ensemble's parameters and Adam moments on every minibatch.) Same numbers
+  as the plain vmap; the states' layout is unchanged. The seed axis is named
+  ``numerics.SEED_AXIS`` (the testing aid's ``inject_nonfinite_seed`` reads it).
   ``progress_every``: see :func:`lamps_step`.
   """
-  def one(state, epoch):
-    return lamps_step(config, state.replace(epoch=epoch), progress_every)
+  def clock(ring: replay.Ring) -> dict[str, jax.Array]:
+    return dict(ptr=ring.ptr[0], size=ring.size[0], capacity=ring.capacity[0])
 
-  return jax.vmap(one, in_axes=(0, None), axis_name=numerics.SEED_AXIS)(states, states.epoch[0])
+  def one(state, epoch, model_clock, real_clock):
+    state = state.replace(epoch=epoch, model_data=state.model_data.replace(**model_clock),
+                          real_data=state.real_data.replace(**real_clock))
+    return lamps_step(config, state, progress_every)
+
+  return jax.vmap(one, in_axes=(0, None, None, None), axis_name=numerics.SEED_AXIS)(
+      states, states.epoch[0], clock(states.model_data), clock(states.real_data))
 
 
 @at_config_precision

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# usage (repo root):  RUNS="new:src:5 base:.bench/base/src:5" ENV=hopper bash benchmarks/gpu_run_time_call.sh
+#
+# benchmarks/run_time.py for several (tag, source tree, seeds[, --set value]) entries of RUNS on one
+# GPU host: the processes start together (their inits and compiles overlap on the host's cores)
+# and then time their epochs one at a time (run_time.py --sync-dir), so a before/after pair is
+# measured on one card in one go. Their to_first_epoch_s overlap one another's compiles: measure it
+# alone (RUNS with one entry). Environment: ENV (hopper), ALGO (lamps), EPOCHS_AT ("0 75 149"),
+# SET (extra --set flags for every entry, default "--set mjx_solver=fast"), OUT (runs).
+# Results: $OUT/run_time/*.json and log.txt.
+set -u
+. "$(dirname "$0")/../tools/device_site.sh"
+export LAZYRL_COMMIT=${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
+export PYTHONUNBUFFERED=1
+OUT=${OUT:-runs}; D=$OUT/run_time; mkdir -p "$D"; LOG=$D/log.txt
+SYNC=$(mktemp -d); n=$(echo ${RUNS} | wc -w)
+export XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $n, 2))")
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$LOG" 2>&1
+for r in $RUNS; do
+  IFS=: read -r tag src seeds extra <<<"$r"
+  ( echo "== $(date -u +%T) $tag src=$src seeds=$seeds ${extra:+--set $extra}" >>"$LOG"
+    PYTHONPATH=$PWD/$src:${PYTHONPATH:-} python3 benchmarks/run_time.py --env ${ENV:-hopper} --algo ${ALGO:-lamps} \
+      --seeds $seeds --epochs-at ${EPOCHS_AT:-0 75 149} ${SET:---set mjx_solver=fast} ${extra:+--set $extra} \
+      --tag $tag --out "$D" --sync-dir $SYNC --sync-count $n 2>&1 | grep --line-buffered -v -i "warp\|warn" \
+      | sed -u "s/^/[$tag] /" >>"$LOG" ) &
+done
+wait
+grep -h "run_time\]\|^\[.*\] {" "$LOG"
