@@ -50,8 +50,8 @@ SIZE_UNITS = ("model_epoch", "fit")  # units whose work follows the rows of D
 def with_model_rows(states, rows: int):
   """The states with ``rows`` rows of model data counted as held (clipped to the ring)."""
   md = states.model_data
-  storage = md.storage
-  n = min(rows, storage)
+  n = min(rows, md.data["obs"].shape[1])  # the vmapped ring: (seeds, storage, ...)
+  storage = md.data["obs"].shape[1]
   return states.replace(model_data=md.replace(size=jnp.full_like(md.size, n),
                                                ptr=jnp.full_like(md.ptr, n % storage)))
 
