@@ -110,7 +110,7 @@ def summarise(events: list[dict], iterations: int, top: int = 12) -> dict:
       continue
     busy += b - max(a, end)
     end = b
-  span = spans[-1][1] - spans[0][0]
+  span = max(b for _, b in spans) - spans[0][0]
   by_name: dict[str, list[float]] = {}
   for e in events:
     by_name.setdefault(e["name"], []).append(float(e.get("dur", 0)))

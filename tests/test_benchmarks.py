@@ -283,3 +283,52 @@ def test_evaluation_benchmark_times_each_env_and_rejects_bad_input(tmp_path, cap
     with pytest.raises(SystemExit) as e:
       evaluation.main(bad)
     assert e.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_profile_summary_counts_busy_time_as_the_union_of_kernels():
+  """profile_units.summarise: overlapping kernels count once, the gaps between them not at all."""
+  import profile_units
+  events = [dict(name="a", ts=0, dur=10), dict(name="b", ts=5, dur=10),   # busy [0, 15)
+            dict(name="a", ts=20, dur=5), dict(name="c", ts=21, dur=2)]  # busy [20, 25)
+  s = profile_units.summarise(events, iterations=2)
+  assert s["kernels_per_iteration"] == 2.0
+  assert s["busy_per_iteration_us"] == pytest.approx(10.0) and s["span_per_iteration_us"] == pytest.approx(12.5)
+  assert s["gap_fraction"] == pytest.approx(1 - 20 / 25)
+  top = {k["name"]: k for k in s["top_kernels"]}
+  assert top["a"]["per_iteration"] == 1.0 and top["a"]["mean_us"] == pytest.approx(7.5)
+  assert sum(k["share"] for k in s["top_kernels"]) == pytest.approx(1.0)
+
+
+def test_run_time_estimate_interpolates_between_timed_epochs_and_sizes_the_rings():
+  import run_time
+  # epochs 0..3 timed at 0 and 2: 1, 2, 3, then 3 held beyond the last timed epoch
+  assert run_time.estimate([0, 2], [1.0, 3.0], 4) == pytest.approx(1 + 2 + 3 + 3)
+  cfg = tiny_config("pointmaze", "lamps")
+  assert run_time.rows_at(cfg, 20, 2, 0, 10 ** 6) == 20
+  assert run_time.rows_at(cfg, 20, 2, 3, 10 ** 6) == 20 + 2 * cfg.epoch_length * 3
+  assert run_time.rows_at(cfg, 20, 2, 10 ** 6, 500) == 500  # a full ring
+
+
+def test_run_time_writes_its_estimate(tmp_path):
+  import run_time
+  argv = ["--env", "pointmaze", "--seeds", "2", "--epochs-at", "0", "3", "--model-epochs-per-fit", "2",
+          "--out", str(tmp_path), "--tag", "t"] + TINY_SET
+  assert run_time.main(argv) == 0
+  with open(tmp_path / "run_time_pointmaze_lamps_2seeds_cpu_t.json") as f:
+    r = json.load(f)
+  assert r["epochs_at"] == [0, 3] and r["model_epochs_per_fit"] == 2 and r["card"] == "cpu"
+  assert r["run_min"] * 60 == pytest.approx(
+      r["to_first_epoch_s"] + run_time.estimate([0, 3], [r["epoch_s"]["0"], r["epoch_s"]["3"]], r["num_epochs"]))
+  assert r["to_first_epoch_s"] >= r["compile_s"] + r["init_s"]
+  late = r["epoch_counts"]["3"]
+  # every fit of epoch 3 ran exactly the pinned 2 model epochs over D's rows at that epoch
+  cfg = tiny_config("pointmaze", "lamps")
+  assert late["model_epoch"] == pytest.approx(2 * (cfg.epoch_length // cfg.train_interval))
+
+
+@pytest.mark.parametrize("argv", [["--env", "pointmaze", "--seeds", "0"],
+                                  ["--env", "pointmaze", "--model-epochs-per-fit", "0"]])
+def test_run_time_rejects_bad_input(argv, capsys):
+  import run_time
+  assert run_time.main(argv) == 2
+  assert "run_time.py: error:" in capsys.readouterr().err

@@ -120,3 +120,20 @@ def test_parse_override(text, expected):
 def test_parse_override_rejects(text):
   with pytest.raises(LazyRLError):
     cfg.parse_override(text)
+
+
+@pytest.mark.parametrize("precision, needle", [("default", "precision = [DEFAULT, DEFAULT]"),
+                                               ("tensorfloat32", "precision = [HIGH, HIGH]"),
+                                               ("float32", "precision = [HIGHEST, HIGHEST]"),
+                                               ("bfloat16", "lhs_precision_type = bf16")])
+def test_matmul_precision_is_the_dot_the_name_says(precision, needle):
+  """``bfloat16`` is a bf16 × bf16 → f32 dot, not JAX's name for its default precision (TF32 on GPUs)."""
+  import jax
+  import jax.numpy as jnp
+  from lazyrl.util.jax_utils import matmul_precision
+  config = cfg.make_config("halfcheetah", matmul_precision=precision)
+  a = jnp.ones((4, 4))
+  with matmul_precision(config):
+    text = jax.jit(lambda x: x @ x).lower(a).as_text()
+  dot = next(line for line in text.splitlines() if "dot_general" in line)
+  assert needle in dot

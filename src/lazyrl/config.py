@@ -72,7 +72,7 @@ class Config:
   algo: str = "lamps"
   backend: str = "mjx"
   mjx_solver: str = "brax"              # "brax": each env's own MJX solver; "fast": ant's (registry.MJX_SOLVERS)
-  matmul_precision: str = "default"     # float32 matmuls: JAX's default (TF32 on recent GPUs) or jax_utils.MATMUL_PRECISIONS
+  matmul_precision: str = "default"     # float32 matmuls: JAX's default (TF32 on recent GPUs) or one of jax_utils.MATMUL_PRECISIONS (bfloat16: bf16 operands, f32 sums)
   sysid_preset: str = "paper"
 
   # Run length and the real environment.

@@ -45,14 +45,17 @@ def all_finite(tree) -> jax.Array:
 
 # Config.matmul_precision -> jax.default_matmul_precision; "default" keeps JAX's own setting, which
 # computes float32 matmuls in TF32 on NVIDIA GPUs from Ampere on and in float32 on the CPU (and
-# follows JAX_DEFAULT_MATMUL_PRECISION where that is set).
+# follows JAX_DEFAULT_MATMUL_PRECISION where that is set). "bfloat16" rounds both operands to bf16
+# and accumulates in float32 (XLA's BF16_BF16_F32 dot algorithm): JAX's own name "bfloat16" is its
+# DEFAULT precision, i.e. TF32 on such GPUs, the same program as "default".
 MATMUL_PRECISIONS = ("default", "float32", "tensorfloat32", "bfloat16")
+_JAX_PRECISION = {"float32": "float32", "tensorfloat32": "tensorfloat32", "bfloat16": "BF16_BF16_F32"}
 
 
 def matmul_precision(config):
   """The context in which ``config``'s computations are traced: its ``matmul_precision``."""
   p = config.matmul_precision
-  return contextlib.nullcontext() if p == "default" else jax.default_matmul_precision(p)
+  return contextlib.nullcontext() if p == "default" else jax.default_matmul_precision(_JAX_PRECISION[p])
 
 
 def at_config_precision(fn: Callable) -> Callable:
