@@ -332,3 +332,39 @@ def test_run_time_rejects_bad_input(argv, capsys):
   import run_time
   assert run_time.main(argv) == 2
   assert "run_time.py: error:" in capsys.readouterr().err
+
+
+def test_mbrl_lib_comparison_maps_its_settings_onto_the_mbpo_preset():
+  """mbrl-lib 0.2.0's mbpo_halfcheetah values (its overrides, algorithm and dynamics-model yaml)
+  land on lazyrl's fields; every shared field but the initial exploration equals lazyrl's preset."""
+  import mbrl_lib_compare as mc
+  settings = {
+      "overrides.epoch_length": 1000, "overrides.num_elites": 5, "overrides.patience": 5,
+      "overrides.model_lr": 0.001, "overrides.model_wd": 0.00001, "overrides.model_batch_size": 256,
+      "overrides.validation_ratio": 0.2, "overrides.freq_train_model": 250,
+      "overrides.effective_model_rollouts_per_step": 400, "overrides.rollout_schedule": [20, 150, 1, 1],
+      "overrides.num_sac_updates_per_step": 10, "overrides.sac_updates_every_steps": 1,
+      "overrides.num_epochs_to_retain_sac_buffer": 1, "overrides.sac_gamma": 0.99, "overrides.sac_tau": 0.005,
+      "overrides.sac_alpha": 0.2, "overrides.sac_target_update_interval": 1,
+      "overrides.sac_automatic_entropy_tuning": True, "overrides.sac_target_entropy": -1,
+      "overrides.sac_hidden_size": 512, "overrides.sac_lr": 0.0003, "overrides.sac_batch_size": 256,
+      "algorithm.initial_exploration_steps": 5000, "algorithm.real_data_ratio": 0.0,
+      "algorithm.num_eval_episodes": 1, "dynamics_model.ensemble_size": 7, "dynamics_model.hid_size": 200,
+      "dynamics_model.num_layers": 4}
+  assert set(settings) == set(mc.SHARED_FIELDS)
+  config = mc.lazyrl_config("halfcheetah", settings, "brax")
+  preset = lazyrl.make_config("halfcheetah", "mbpo")
+  for key, field in mc.SHARED_FIELDS.items():
+    want = tuple(settings[key]) if isinstance(settings[key], list) else settings[key]
+    assert getattr(config, field) == want, field
+    if field != "initial_exploration_steps":
+      assert getattr(preset, field) == want, field
+  assert preset.initial_exploration_steps == 10_000 and config.mjx_solver == "brax"
+
+
+def test_mbrl_lib_comparison_rejects_bad_input(capsys, tmp_path):
+  import mbrl_lib_compare as mc
+  assert mc.main(["--seeds", "0"]) == 2
+  assert mc.main(["--mbrl-path", str(tmp_path / "nowhere")]) == 2
+  err = capsys.readouterr().err
+  assert "--seeds values must be >= 1" in err and "is not a folder" in err
