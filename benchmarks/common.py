@@ -16,13 +16,19 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def commit() -> str:
+  """``LAZYRL_COMMIT`` if set, else git's short HEAD, with ``-dirty`` when the library or the
+  benchmarks differ from it (a copied tree whose ``.git`` is older than its files says so)."""
   if os.environ.get("LAZYRL_COMMIT"):
     return os.environ["LAZYRL_COMMIT"]
+  root = os.path.dirname(HERE)
   try:
-    return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True,
+    head = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, text=True,
                                    stderr=subprocess.DEVNULL).strip()
+    clean = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "src", "benchmarks"], cwd=root,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode == 0
   except (OSError, subprocess.CalledProcessError):
     return "unknown"
+  return head if clean else head + "-dirty"
 
 
 def write_result(out_dir: str, name: str, result: dict) -> str:

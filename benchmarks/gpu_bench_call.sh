@@ -5,13 +5,13 @@
 # ENV:SEEDS,SEEDS...). BENCH_SCRIPT=floor runs benchmarks/floor.py instead (the units alone, e.g.
 # with BENCH_SET="--units sac_update sac_sample"). Environment: BENCH_SET, TAG (extra flags, the
 # file-name tag), ALGO (lamps), EPOCHS (1), WARMUP (1), OUT (default runs), PER_ENV_S (280),
-# LAZYRL_COMMIT (the commit the JSONs record, default git's HEAD).
+# LAZYRL_COMMIT (the commit the JSONs record; default: git's HEAD, marked -dirty when src/ or
+# benchmarks/ differ from it).
 # Results: $OUT/bench/*.json and $OUT/bench/log.txt. Each env runs in its own process with a
 # wall-clock limit (PER_ENV_S, 280 s), so one slow env cannot take the others' time.
 # On a GPU host with wheels in .whl/ (see tools/README.md) it installs them first (tools/device_site.sh).
 set -u
 . "$(dirname "$0")/../tools/device_site.sh"
-export LAZYRL_COMMIT=${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
 OUT=${OUT:-runs}; mkdir -p "$OUT/bench"; LOG=$OUT/bench/log.txt
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$LOG" 2>&1
 for spec in ${BENCH:-ant:1,5 halfcheetah:1,5}; do

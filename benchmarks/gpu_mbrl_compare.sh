@@ -8,7 +8,6 @@
 # Results: $OUT/mbrl/*.json and log.txt.
 set -u
 . "$(dirname "$0")/../tools/device_site.sh"
-export LAZYRL_COMMIT=${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.9}
 OUT=${OUT:-runs}; D=$OUT/mbrl; mkdir -p "$D"; LOG=$D/log.txt
 [ -d .site-mbrl/mbrl ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir \

@@ -8,7 +8,6 @@
 # CMDBUF_VARIANTS (names of the variants below to run; default "off while").
 set -u
 . "$(dirname "$0")/../tools/device_site.sh"
-export LAZYRL_COMMIT=${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95} PYTHONUNBUFFERED=1
 OUT=${OUT:-runs}; D=$OUT/profile; mkdir -p "$D"; LOG=$D/log.txt
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader >>"$LOG" 2>&1

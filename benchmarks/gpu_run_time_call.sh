@@ -12,7 +12,6 @@
 # Results: $OUT/run_time/*.json and log.txt.
 set -u
 . "$(dirname "$0")/../tools/device_site.sh"
-export LAZYRL_COMMIT=${LAZYRL_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
 export PYTHONUNBUFFERED=1
 OUT=${OUT:-runs}; D=$OUT/run_time; mkdir -p "$D"; LOG=$D/log.txt
 SYNC=$(mktemp -d); n=$(echo ${RUNS} | wc -w)

@@ -122,6 +122,12 @@ def exclusive_timing(sync_dir: str, count: int):
       fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+def lazyrl_file() -> str:
+  """Where the timed library was imported from (a before/after pair runs two source trees)."""
+  import lazyrl
+  return os.path.relpath(lazyrl.__file__, os.path.dirname(HERE))
+
+
 def estimate(epochs_at: list[int], epoch_s: list[float], num_epochs: int) -> float:
   """Σ over every epoch of ``epoch_s`` interpolated linearly between the timed ``epochs_at``."""
   import numpy as np
@@ -201,7 +207,7 @@ def main(argv=None) -> int:
        "num_epochs": config.num_epochs, "model_epochs_per_fit": args.model_epochs_per_fit,
        "compile_cache": args.compile_cache, "exploration": source, "overrides": args.set,
        "config": config.to_dict(), "card": floor.device_slug(dev), "device": dev,
-       "jax_version": jax.__version__, "commit": commit(), "date": datetime.date.today().isoformat(),
+       "jax_version": jax.__version__, "commit": commit(), "library": os.path.dirname(lazyrl_file()), "date": datetime.date.today().isoformat(),
        "xla_flags": os.environ.get("XLA_FLAGS", "")}
   name = (f"run_time_{args.env}_{args.algo}_{args.seeds}seeds_{floor.device_slug(dev)}"
           f"{('_' + args.tag) if args.tag else ''}.json")
