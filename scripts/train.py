@@ -20,13 +20,21 @@ moves within an epoch (``--no-progress``: no bar). ``--resume DIR`` trains to th
 run was started with (``--epochs N`` changes it). A seed whose epoch turns NaN / inf is frozen at
 its last good state while the others train on; the run then ends with exit code 3 naming it
 (``--stop-on-nonfinite``: stop the whole run at once). Bad flags: one line on stderr, exit code 2.
+A run folder is written by one process at a time: a second one on it (also ``--resume`` of a run
+still training) is one line on stderr, exit code 2.
+
+The run flags (progress, TensorBoard, checkpoints, budget, devices, compile cache, overwrite,
+NaN / inf) are the fields of ``lazyrl.run.options.RunOptions``, by name (:func:`run_options`).
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
+
+from lazyrl.run.options import RunOptions
 
 
 def build_parser():
@@ -58,9 +66,10 @@ def build_parser():
   p.add_argument("--budget-minutes", type=positive_float("--budget-minutes"),
                  help="stop before an epoch (a round of every run) that would end more than this many "
                       "minutes after train.py started, judged by the previous one")
-  p.add_argument("--no-progress", action="store_true",
+  p.add_argument("--no-progress", dest="progress", action="store_false",
                  help="no progress bar (nor the in-epoch progress reports that move it)")
-  p.add_argument("--no-tensorboard", action="store_true", help="write no TensorBoard events (tb/)")
+  p.add_argument("--no-tensorboard", dest="tensorboard", action="store_false",
+                 help="write no TensorBoard events (tb/)")
   p.add_argument("--stop-on-nonfinite", action="store_true",
                  help="stop the whole run at the first NaN / inf (default: freeze only that seed)")
   p.add_argument("--compile-cache", metavar="DIR",
@@ -69,21 +78,26 @@ def build_parser():
   return p
 
 
+def run_options(args: argparse.Namespace, started: float | None = None) -> RunOptions:
+  """The :class:`RunOptions` of the parsed flags: each field from the flag of its name, the budget
+  counted from ``started``."""
+  return RunOptions(started=started, **{f.name: getattr(args, f.name) for f in dataclasses.fields(RunOptions)
+                                        if f.name != "started"})
+
+
 def main(argv=None) -> int:
   t_start = time.perf_counter()
   parser = build_parser()
   args = parser.parse_args(argv)
   from lazyrl import config as cfg
-  from lazyrl.run import launch, runner, sharding
-  from lazyrl.util.cache import enable_compilation_cache
+  from lazyrl.run import launch, sharding
+  from lazyrl.run.faults import NumericalFault
   from lazyrl.errors import LazyRLError
 
   out = args.resume or args.out
   try:
-    if args.compile_cache not in (None, "off"):
-      if os.path.exists(args.compile_cache) and not os.path.isdir(args.compile_cache):
-        raise LazyRLError(f"--compile-cache {args.compile_cache!r} exists and is not a directory")
-    enable_compilation_cache(args.compile_cache)
+    options = run_options(args, started=t_start)  # the budget counts from here
+    launch.enable_cache(options)
     if args.resume:
       if args.shared_exploration:
         parser.error("--shared-exploration applies to new runs; a resumed run keeps the datasets it started with")
@@ -97,7 +111,7 @@ def main(argv=None) -> int:
       plan = launch.new_runs(args.env, args.algo, range(args.seed, args.seed + args.seeds), overrides,
                              out=args.out, shared_exploration=args.shared_exploration)
     out, seeds = plan.out, plan.seeds
-    devices = sharding.device_count(args.devices, len(seeds))
+    devices = sharding.device_count(options.devices, len(seeds))
     note = launch.cpu_note(plan)
     if note and not args.exploration:  # before building a shipped dataset (a minute on a CPU)
       print(note, file=sys.stderr)
@@ -108,15 +122,11 @@ def main(argv=None) -> int:
     print(f"lazyrl: {', '.join(c.algo for c in plan.configs)} on {plan.env} ({plan.configs[0].backend}), "
           f"seeds {seeds[0]}..{seeds[-1]}, {epochs} epochs on {devices} device{'s' if devices > 1 else ''} "
           f"-> {out}", file=sys.stderr)
-    # the budget counts from train.py's start (imports, dataset and init included)
-    budget_s = None if args.budget_minutes is None else 60.0 * args.budget_minutes - (time.perf_counter() - t_start)
-    launch.train(plan, exploration, args.epochs, overwrite=args.overwrite, devices=devices,
-                 progress=not args.no_progress, checkpoint_every=args.checkpoint_every, budget_s=budget_s,
-                 tensorboard=not args.no_tensorboard, stop_on_nonfinite=args.stop_on_nonfinite)
+    launch.train(plan, exploration, args.epochs, options)
   except LazyRLError as e:
     print(f"train.py: error: {e}", file=sys.stderr)
     return 2
-  except runner.NumericalFault as e:
+  except NumericalFault as e:
     kept = "their last good state is in the checkpoints" if e.frozen else "the last good checkpoint is kept"
     print(f"train.py: error: {e}; {kept} in {out}", file=sys.stderr)
     return 3

@@ -1,11 +1,15 @@
 """lamps_step: its counts on hopper (a contact env whose episodes end early); vmap over seeds = single
 seeds, one trace, resume and every algorithm on pointmaze (the cheapest epoch to compile)."""
+import os
+
 import jax
 import numpy as np
 import pytest
 
 import lazyrl
-from lazyrl.run import runner
+from lazyrl.run import launch, runner
+from lazyrl.run import metrics_log as lzlog
+from lazyrl.run.options import RunOptions
 from lazyrl.engine import mbrl, pdam
 
 from engine_helpers import exploration, single_init, single_step, tiny_config
@@ -87,9 +91,16 @@ def test_epoch_is_traced_once():
 
 def test_resume_equals_uninterrupted_run(tmp_path):
   lamps_cfg, ex = tiny_config("pointmaze", "lamps"), exploration("pointmaze")
-  full = runner.train(lamps_cfg, SEEDS, ex, str(tmp_path / "full"), epochs=3, progress=False)
-  runner.train(lamps_cfg, SEEDS, ex, str(tmp_path / "part"), epochs=2, progress=False)
-  resumed = runner.train(lamps_cfg, SEEDS, ex, str(tmp_path / "part"), epochs=3, resume=True, progress=False)
+
+  def train(name, epochs, resume=False):
+    out = str(tmp_path / name)
+    plan = launch.resume_runs(out) if resume else launch.config_runs([lamps_cfg], SEEDS, out)
+    launch.train(plan, ex, epochs, RunOptions(progress=False))
+    return lzlog.read_csv(os.path.join(out, "metrics.csv"))
+
+  full = train("full", 3)
+  train("part", 2)
+  resumed = train("part", 3, resume=True)
   drop = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
   assert drop(full) == drop(resumed)  # bitwise on CPU
   a = runner.final_state(lamps_cfg, SEEDS, ex, str(tmp_path / "full"))

@@ -13,7 +13,7 @@ import pytest
 from lazyrl.datasets import format as fmt
 from lazyrl.datasets.format import KEYS, from_arrays, stack_seeds
 from lazyrl.errors import ExplorationError, LazyRLError
-from lazyrl.run import launch, runner
+from lazyrl.run import launch, rundir, runner
 
 from engine_helpers import exploration_file, random_arrays, tiny_config
 
@@ -104,11 +104,11 @@ def test_the_run_records_and_resumes_its_choice(tmp_path):
   config = tiny_config("pointmaze")
   stacked = stack_seeds([data("pointmaze", s) for s in range(2)])
   for name, ex, shared in (("per_seed", stacked, False), ("shared", data("pointmaze", 0), True)):
-    record = runner._run_record(config, [0, 1], ex)  # pylint: disable=protected-access
+    record = rundir.run_record(config, [0, 1], ex)
     assert record["exploration"]["per_seed"] is not shared
     assert ("checksums" in record["exploration"]) is not shared
     out = str(tmp_path / name)
-    runner.prepare_dir(out, record, overwrite=False)
+    rundir.prepare_dir(out, record, overwrite=False)
     assert launch.resume_runs(out).shared_exploration is shared
   with pytest.raises(LazyRLError, match="2 datasets for 3 seeds"):
-    runner.Run(config, [0, 1, 2], stacked, str(tmp_path / "three"))
+    runner.Run.new(config, [0, 1, 2], stacked, str(tmp_path / "three"))

@@ -16,10 +16,12 @@ import pytest
 
 import lazyrl
 from lazyrl.engine import progress
-from lazyrl.run import checkpoint, launch, runner
+from lazyrl.run import checkpoint, launch, rundir, runner
 from lazyrl.run import tensorboard as tb
+from lazyrl.run.options import RunOptions
 
 from engine_helpers import TINY, csv_cells, exploration_file, run_main, set_args, tiny_config
+from tb_events import scalars, texts
 
 _spec = importlib.util.spec_from_file_location(
     "train_script_features", os.path.join(os.path.dirname(__file__), "..", "scripts", "train.py"))
@@ -58,17 +60,16 @@ def test_tensorboard_holds_every_metric_of_metrics_csv(reference):
   assert sorted(os.listdir(os.path.join(reference, "tb"))) == [f"seed-{s}" for s in SEEDS]
   for seed in SEEDS:
     d = tb.seed_dir(reference, seed)
-    scalars = tb.read_scalars(d)
+    got = scalars(d)
     mine = [r for r in rows if r["seed"] == str(seed)]
     metrics = set(mine[0]) - {"seed", "env_steps"}  # env_steps is the x axis (real steps for LAMPS)
-    assert metrics <= set(scalars), sorted(metrics - set(scalars))
+    assert metrics <= set(got), sorted(metrics - set(got))
     for name in metrics | {"wall_s"}:
-      got = scalars[name]
-      assert [s for s, _ in got] == [20, 40, 60, 80]  # one point per epoch, no step twice
+      assert [s for s, _ in got[name]] == [20, 40, 60, 80]  # one point per epoch, no step twice
     for name in metrics:
       want = [float(np.float32(float(r[name]))) for r in mine]
-      np.testing.assert_array_equal([v for _, v in scalars[name]], want, err_msg=name)
-    (step, text), = tb.read_text(d)["config"]
+      np.testing.assert_array_equal([v for _, v in got[name]], want, err_msg=name)
+    (step, text), = texts(d)["config"]
     assert step == 0 and '"env": "pointmaze"' in text
 
 
@@ -105,8 +106,8 @@ def test_a_diverging_seed_stops_only_itself(reference, base_argv, tmp_path, caps
     np.testing.assert_array_equal(raw(a)[1], raw(b)[1])
   assert np.asarray(final.epoch).tolist() == [3, 3, 3] and np.asarray(final.faults).tolist() == [0, 0, 0]
   # TensorBoard: seed 1 stops at its last good step
-  assert [s for s, _ in tb.read_scalars(tb.seed_dir(out, 1))["eval_return"]] == [20]
-  assert [s for s, _ in tb.read_scalars(tb.seed_dir(out, 0))["eval_return"]] == [20, 40, 60]
+  assert [s for s, _ in scalars(tb.seed_dir(out, 1))["eval_return"]] == [20]
+  assert [s for s, _ in scalars(tb.seed_dir(out, 0))["eval_return"]] == [20, 40, 60]
 
 
 def test_resume_finishes_the_run_that_was_started(reference, base_argv, tmp_path, capsys, monkeypatch):
@@ -115,19 +116,19 @@ def test_resume_finishes_the_run_that_was_started(reference, base_argv, tmp_path
   out = str(tmp_path / "run")
   real_step = runner.Run.step
 
-  def interrupted(self, epochs, checkpoint_every=1):
+  def interrupted(self, epochs):
     if self.epoch == 1:
       raise KeyboardInterrupt
-    return real_step(self, epochs, checkpoint_every)
+    return real_step(self, epochs)
 
   monkeypatch.setattr(runner.Run, "step", interrupted)
   code, err = cli(base_argv + ["--epochs", "4", "--out", out], capsys)
   assert code == 130 and "resume with --resume" in err[-1]
-  assert runner.read_run(out)["epochs"] == 4
+  assert rundir.read_run(out)["epochs"] == 4
   assert checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 1
   monkeypatch.setattr(runner.Run, "step", real_step)
   # a run recorded before a config field existed resumes with that field's default
-  path = os.path.join(out, runner.RUN_FILE)
+  path = os.path.join(out, rundir.RUN_FILE)
   with open(path) as f:
     record = json.load(f)
   del record["config"]["inject_nonfinite_seed"]
@@ -139,13 +140,13 @@ def test_resume_finishes_the_run_that_was_started(reference, base_argv, tmp_path
   assert any("4 epochs" in x for x in err) and not any("changes the run length" in x for x in err)
   assert csv_cells(os.path.join(out, "metrics.csv")) == csv_cells(os.path.join(reference, "metrics.csv"))
   assert checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 4
-  for s in SEEDS:  # TensorBoard: both sessions, no step twice
-    assert [st for st, _ in tb.read_scalars(tb.seed_dir(out, s))["eval_return"]] == [20, 40, 60, 80]
+  for s in SEEDS:  # TensorBoard: both sessions, no step twice in the files
+    assert [st for st, _ in scalars(tb.seed_dir(out, s), purge=False)["eval_return"]] == [20, 40, 60, 80]
 
   code, err = cli(["--resume", out, "--epochs", "5", "--no-progress"], capsys)
   assert code == 0, err
   assert sum("--epochs 5 changes the run length" in x and "from the 4 epochs" in x for x in err) == 1
-  assert runner.read_run(out)["epochs"] == 5
+  assert rundir.read_run(out)["epochs"] == 5
   assert {r["epoch"] for r in csv_cells(os.path.join(out, "metrics.csv"))} == {"0", "1", "2", "3", "4"}
   code, err = cli(["--resume", out, "--no-progress"], capsys)  # done: nothing left to train
   assert code == 0 and checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 5
@@ -165,10 +166,10 @@ def test_progress_scan_is_the_plain_scan_in_chunks():
 
 
 def test_progress_from_inside_the_epoch_changes_no_number(reference, pm_file, tmp_path):
-  """``step_progress``: the epoch reports its real steps every tenth of it; same numbers."""
+  """``RunOptions.progress``: the epoch reports its real steps every tenth of it; same numbers."""
   cfg = tiny_config("pointmaze", "lamps")
   ex = lazyrl.load_exploration(pm_file)
-  run = runner.Run(cfg, SEEDS, ex, str(tmp_path / "p"), epochs=2, step_progress=True, tensorboard=False)
+  run = runner.Run.new(cfg, SEEDS, ex, str(tmp_path / "p"), epochs=2, options=RunOptions(tensorboard=False))
   heard = []
   with progress.listen(heard.append):
     run.precompile()

@@ -1,5 +1,5 @@
-"""``lazyrl.run.tensorboard``: per-seed event folders, values read back at their env steps, the config
-as text once, and resume without duplicate steps (skipped, or purged as TensorBoard purges)."""
+"""``lazyrl.run.tensorboard``: per-seed event folders, values at their env steps as TensorBoard reads
+them, the config as text once, and resume by rewriting each folder with the rows the run keeps."""
 from __future__ import annotations
 
 import json
@@ -12,6 +12,8 @@ import pytest
 from lazyrl.errors import LazyRLError
 from lazyrl.run import metrics_log
 from lazyrl.run import tensorboard as tb
+
+from tb_events import scalars, texts
 
 SEEDS = (3, 7)
 EPOCH_STEPS = 250
@@ -31,73 +33,50 @@ def _rows(epochs):
   return rows
 
 
-def _by_step(points):
-  return {s: v for s, v in points}
-
-
-def _accumulator(logdir):
-  """TensorBoard's own reader, when tensorboard is installed (the dev extra has it)."""
-  ea_mod = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
-  acc = ea_mod.EventAccumulator(logdir, size_guidance={ea_mod.SCALARS: 0, ea_mod.TENSORS: 0})
-  acc.Reload()
-  return acc
+def _steps(logdir, tag="eval_return", purge=True):
+  return [s for s, _ in scalars(logdir, purge)[tag]]
 
 
 def test_seeds_write_equal_values_at_equal_steps(tmp_path):
   out = str(tmp_path / "run")
   config = {"env": "hopper", "algo": "lamps", "epoch_length": EPOCH_STEPS}
-  with tb.TensorBoardLog(out, SEEDS, config=config, kept_rows=[]) as log:
+  with tb.TensorBoardLog(out, SEEDS, config=config) as log:
     for e in range(3):
       assert log.write_epoch(_epoch_metrics(e), e) == len(SEEDS)
   assert sorted(os.listdir(os.path.join(out, "tb"))) == ["seed-3", "seed-7"]
   for i, seed in enumerate(SEEDS):
     d = tb.seed_dir(out, seed)
-    scalars = tb.read_scalars(d)
-    assert set(scalars) == {"eval_return", "model_loss", "epoch"}  # env_steps is the x axis
+    got = scalars(d)
+    assert set(got) == {"eval_return", "model_loss", "epoch"}  # env_steps is the x axis
     for tag in ("eval_return", "model_loss"):
-      steps = [s for s, _ in scalars[tag]]
-      assert steps == [250, 500, 750]
-      want = [float(np.float32(_epoch_metrics(e)[tag][i])) for e in range(3)]
-      assert [v for _, v in scalars[tag]] == want
-    assert [v for _, v in scalars["epoch"]] == [0.0, 1.0, 2.0]
-    (step, text), = tb.read_text(d)["config"]
+      assert [s for s, _ in got[tag]] == [250, 500, 750]
+      assert [v for _, v in got[tag]] == [float(np.float32(_epoch_metrics(e)[tag][i])) for e in range(3)]
+    assert [v for _, v in got["epoch"]] == [0.0, 1.0, 2.0]
+    (step, text), = texts(d)["config"]
     assert step == 0 and json.loads(textwrap.dedent(text)) == config
-    assert tb.last_step(d) == 750
-    acc = _accumulator(d)  # TensorBoard reads the same
-    assert sorted(acc.Tags()["scalars"]) == ["epoch", "eval_return", "model_loss"]
-    assert [(e.step, e.value) for e in acc.Scalars("eval_return")] == scalars["eval_return"]
-    assert "config/text_summary" in acc.Tags()["tensors"]
-  # equal steps across seeds: one x axis for every seed
-  a, b = (tb.read_scalars(tb.seed_dir(out, s)) for s in SEEDS)
+    assert len(tb.event_files(d)) == 1
+  a, b = (scalars(tb.seed_dir(out, s)) for s in SEEDS)  # one x axis for every seed
   assert [s for s, _ in a["eval_return"]] == [s for s, _ in b["eval_return"]]
 
 
-def test_write_rows_skips_what_the_folder_holds(tmp_path):
+def test_a_row_not_after_the_last_step_is_not_written(tmp_path):
+  """A frozen seed repeats its last good row (same step): TensorBoard shows the seed stop there."""
   out = str(tmp_path / "run")
-  with tb.TensorBoardLog(out, SEEDS, config={"a": 1}) as log:
-    assert log.write_rows(_rows(range(2))) == 4
-  files = {s: tb.event_files(tb.seed_dir(out, s)) for s in SEEDS}
-  # a second session, told nothing: every row at or before the last step written is skipped
-  with tb.TensorBoardLog(out, SEEDS, config={"a": 1}) as log:
-    assert log.write_rows(_rows(range(2))) == 0
-    assert log.write_rows(_rows(range(4))) == 4  # epochs 2 and 3 are new
+  rows = _rows(range(2))
+  with tb.TensorBoardLog(out, SEEDS) as log:
+    assert log.write_rows(rows) == 4
+    assert log.write_rows([dict(r, epoch=2) for r in rows[2:]]) == 0  # epoch 1's rows again
+    assert log.write_rows(_rows([2])) == 2
   for s in SEEDS:
-    raw = tb.read_scalars(tb.seed_dir(out, s), purge=False)  # every event in the files
-    steps = [st for st, _ in raw["eval_return"]]
-    assert steps == [250, 500, 750, 1000]
-    assert len(tb.read_text(tb.seed_dir(out, s), purge=False)["config"]) == 1  # the config once
-    # the second session added one file (it wrote rows); a session writing nothing adds none
-    assert len(tb.event_files(tb.seed_dir(out, s))) == len(files[s]) + 1
-  with tb.TensorBoardLog(out, SEEDS, config={"a": 1}) as log:
-    assert log.write_rows(_rows(range(4))) == 0
-  assert all(len(tb.event_files(tb.seed_dir(out, s))) == len(files[s]) + 1 for s in SEEDS)
+    assert _steps(tb.seed_dir(out, s), purge=False) == [250, 500, 750]
 
 
-def test_resume_from_an_earlier_checkpoint_purges_the_later_steps(tmp_path):
-  """A run that wrote 4 epochs, crashed, and resumes from the checkpoint of epoch 2: epochs 2 and 3
-  are trained again (other values here) and replace the first session's in TensorBoard's view."""
+def test_resume_rewrites_each_folder_with_the_kept_rows(tmp_path):
+  """A run that wrote 4 epochs, crashed, and resumes from the checkpoint of epoch 2: the folder is
+  written anew with the checkpoint's rows, epochs 2 to 4 follow (other values here), and the files
+  hold every step once: there is nothing to purge."""
   out = str(tmp_path / "run")
-  with tb.TensorBoardLog(out, SEEDS, config={"a": 1}, kept_rows=[]) as log:
+  with tb.TensorBoardLog(out, SEEDS, config={"a": 1}) as log:
     log.write_rows(_rows(range(4)))
   kept = _rows(range(2))  # what the checkpoint holds
   again = [dict(r, eval_return=-r["eval_return"]) for r in _rows(range(2, 5))]
@@ -106,42 +85,41 @@ def test_resume_from_an_earlier_checkpoint_purges_the_later_steps(tmp_path):
     assert log.write_rows(again) == 6
   for i, s in enumerate(SEEDS):
     d = tb.seed_dir(out, s)
-    got = tb.read_scalars(d)["eval_return"]
-    steps = [st for st, _ in got]
-    assert steps == [250, 500, 750, 1000, 1250] and len(set(steps)) == len(steps)
-    want_second = [-float(np.float32(_epoch_metrics(e)["eval_return"][i])) for e in (2, 3, 4)]
-    assert [v for _, v in got][2:] == want_second
-    assert len(tb.read_text(d)["config"]) == 1
-    assert [(e.step, e.value) for e in _accumulator(d).Scalars("eval_return")] == got  # TensorBoard agrees
-    raw = [st for st, _ in tb.read_scalars(d, purge=False)["eval_return"]]
-    assert raw == [250, 500, 750, 1000, 750, 1000, 1250]  # the files keep the old events, purged on read
+    assert len(tb.event_files(d)) == 1
+    got = scalars(d, purge=False)["eval_return"]  # every event of the files
+    assert [st for st, _ in got] == [250, 500, 750, 1000, 1250]
+    want = [float(np.float32(_epoch_metrics(e)["eval_return"][i])) for e in (0, 1)] + \
+        [-float(np.float32(_epoch_metrics(e)["eval_return"][i])) for e in (2, 3, 4)]
+    assert [v for _, v in got] == want
+    assert scalars(d)["eval_return"] == got  # TensorBoard's view: the same
+    assert len(texts(d, purge=False)["config"]) == 1
 
 
 def test_fresh_run_over_an_old_folder_replaces_it(tmp_path):
   out = str(tmp_path / "run")
-  with tb.TensorBoardLog(out, SEEDS, config={"old": True}, kept_rows=[]) as log:
+  with tb.TensorBoardLog(out, SEEDS, config={"old": True}) as log:
     log.write_rows(_rows(range(3)))
-  with tb.TensorBoardLog(out, SEEDS, config={"new": True}, kept_rows=[]) as log:
+  with tb.TensorBoardLog(out, SEEDS, config={"new": True}) as log:
     log.write_rows(_rows(range(1)))
   d = tb.seed_dir(out, SEEDS[0])
-  assert [st for st, _ in tb.read_scalars(d)["eval_return"]] == [250]
-  (step, text), = tb.read_text(d)["config"]
+  assert _steps(d, purge=False) == [250]
+  (step, text), = texts(d, purge=False)["config"]
   assert json.loads(textwrap.dedent(text)) == {"new": True}
 
 
-def test_truncated_event_file_is_read_up_to_the_damage(tmp_path):
-  d = str(tmp_path / "seed-0")
-  with tb.SeedWriter(d) as w:
-    for k in range(5):
-      w.add_scalars(100 * (k + 1), {"x": float(k)})
+def test_an_event_file_cut_by_a_crash_is_replaced(tmp_path):
+  out = str(tmp_path / "run")
+  with tb.TensorBoardLog(out, SEEDS) as log:
+    log.write_rows(_rows(range(4)))
+  d = tb.seed_dir(out, SEEDS[0])
   path, = tb.event_files(d)
   data = open(path, "rb").read()
   with open(path, "wb") as f:
-    f.write(data[:-7])  # the last record cut short, as by a crash mid-write
-  assert [st for st, _ in tb.read_scalars(d)["x"]] == [100, 200, 300, 400]
-  with tb.SeedWriter(d) as w:  # resumes after the last readable step
-    assert w.last_step == 400 and w.add_scalars(500, {"x": 4.0})
-  assert [st for st, _ in tb.read_scalars(d)["x"]] == [100, 200, 300, 400, 500]
+    f.write(data[:-7])  # the last record cut short, as by a kill mid-write
+  with tb.TensorBoardLog(out, SEEDS, kept_rows=_rows(range(3))) as log:
+    assert log.write_rows(_rows([3])) == 2
+  assert path not in tb.event_files(d) and len(tb.event_files(d)) == 1
+  assert _steps(d, purge=False) == [250, 500, 750, 1000]
 
 
 def test_bad_rows_are_one_line_errors(tmp_path):

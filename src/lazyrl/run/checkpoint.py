@@ -135,11 +135,48 @@ def _target_sharding(x: Any) -> jax.sharding.Sharding:
   return s if isinstance(s, jax.sharding.Sharding) else jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
 
 
+class HostKey:
+  """A PRNG key array kept on the host: its key data and implementation (a pytree leaf)."""
+
+  def __init__(self, key: jax.Array):
+    self.data, self.impl = np.asarray(jax.random.key_data(key)), jax.random.key_impl(key)
+
+
+def to_host(x: Any) -> np.ndarray | HostKey:
+  """A leaf on the host: numpy, a PRNG key as a :class:`HostKey`."""
+  if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+    return HostKey(x)
+  return np.asarray(x)
+
+
+def to_device(x: Any) -> jax.Array:
+  """A leaf of :func:`to_host` (or any array) on the default device, uncommitted like a fresh jit
+  output; a device array stays as it is."""
+  if isinstance(x, HostKey):
+    return jax.random.wrap_key_data(jnp.asarray(x.data), impl=x.impl)
+  if isinstance(x, jax.Array):
+    return x
+  return jnp.asarray(x)
+
+
 def _uncommitted(x: jax.Array) -> jax.Array:
   """``x`` on the default device, uncommitted like a fresh jit output (one compiled epoch for both)."""
-  if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
-    return jax.random.wrap_key_data(jnp.asarray(np.asarray(jax.random.key_data(x))), impl=jax.random.key_impl(x))
-  return jnp.asarray(np.asarray(x))
+  return to_device(to_host(x))
+
+
+def _read_state(directory: str, epoch: int, abstract: dict[str, Any]) -> dict[str, Any]:
+  """The stored leaves of step ``epoch`` as ``abstract`` (from :func:`_stored_leaves`) describes them."""
+  mngr = _manager(directory)
+  try:
+    stored = mngr.restore(int(epoch), args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
+    if set(stored) != set(abstract) or any(stored[k].shape != abstract[k].shape for k in abstract):
+      raise ValueError("structure mismatch")
+  except Exception as e:  # shape / structure mismatch or damaged files
+    raise CheckpointError(
+        f"checkpoint {epoch} in {directory} does not match this config's state ({type(e).__name__})") from None
+  finally:
+    mngr.close()
+  return stored
 
 
 def restore(directory: str, like: Any, epoch: int | None = None,
@@ -166,17 +203,7 @@ def restore(directory: str, like: Any, epoch: int | None = None,
   placed = jax.tree.map(lambda x: isinstance(getattr(x, "sharding", None), jax.sharding.Sharding), like)
   leaves, treedef = jax.tree.flatten(jax.tree.map(
       lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=_target_sharding(x)), like))
-  abstract = _stored_leaves(leaves)
-  mngr = _manager(directory)
-  try:
-    stored = mngr.restore(epoch, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
-    if set(stored) != set(abstract) or any(stored[k].shape != abstract[k].shape for k in abstract):
-      raise ValueError("structure mismatch")
-  except Exception as e:  # shape / structure mismatch or damaged files
-    raise CheckpointError(
-        f"checkpoint {epoch} in {directory} does not match this config's state ({type(e).__name__})") from None
-  finally:
-    mngr.close()
+  stored = _read_state(directory, epoch, _stored_leaves(leaves))
   full = [stored[str(i)] if str(i) in stored else jnp.zeros(x.shape, x.dtype) for i, x in enumerate(leaves)]
   full = [jax.device_put(a, x.sharding) if p else _uncommitted(a)
           for a, x, p in zip(full, leaves, jax.tree.leaves(placed))]
@@ -184,9 +211,9 @@ def restore(directory: str, like: Any, epoch: int | None = None,
 
 
 def restore_seed(directory: str, like: Any, index: int, epoch: int | None = None) -> Any:
-  """Seed ``index`` of a checkpointed (seed-batched) state, on the host: numpy leaves (a PRNG key
-  leaf as a device key array). The arrays of the step are read into host memory, not onto a
-  device, and only the seed's slice is kept (``like``: as for :func:`restore`)."""
+  """Seed ``index`` of a checkpointed (seed-batched) state, on the host: :func:`to_host` leaves
+  (numpy; a PRNG key as a :class:`HostKey`). The arrays of the step are read into host memory, not
+  onto a device, and only the seed's slice is kept (``like``: as for :func:`restore`)."""
   epoch = latest_epoch(directory) if epoch is None else epoch
   if epoch is None:
     raise CheckpointError(f"no complete checkpoint in {directory}")
@@ -194,15 +221,7 @@ def restore_seed(directory: str, like: Any, index: int, epoch: int | None = None
   is_key = [jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) for x in leaves]
   targets = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=jax.sharding.SingleDeviceSharding(jax.local_devices()[0]))
              if k else np.empty(x.shape, x.dtype) for x, k in zip(leaves, is_key)]
-  abstract = _stored_leaves(targets)
-  mngr = _manager(directory)
-  try:
-    stored = mngr.restore(int(epoch), args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract)))["state"]
-  except Exception as e:  # damaged files or another structure
-    raise CheckpointError(
-        f"checkpoint {epoch} in {directory} does not match this config's state ({type(e).__name__})") from None
-  finally:
-    mngr.close()
+  stored = _read_state(directory, epoch, _stored_leaves(targets))
   out = []
   for i, (x, k) in enumerate(zip(leaves, is_key)):
     a = stored.pop(str(i), None)
@@ -210,5 +229,5 @@ def restore_seed(directory: str, like: Any, index: int, epoch: int | None = None
       a = np.zeros(x.shape[1:], x.dtype) if not k else None
       out.append(a)
     else:
-      out.append(a[index] if k else np.array(np.asarray(a)[index]))
+      out.append(to_host(a[index]) if k else np.array(np.asarray(a)[index]))
   return jax.tree.unflatten(treedef, out)

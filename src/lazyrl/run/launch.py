@@ -1,17 +1,19 @@
 """What a training command trains: new runs or the runs of a folder to resume, their exploration
-dataset ν and the :class:`lazyrl.run.runner.Run` objects that train them.
+dataset ν, and :func:`train`, the one entry point that trains them.
 
 ``scripts/train.py`` is a thin command line over this module; a program gets the same runs from
 the same inputs::
 
     from lazyrl.run import launch
+    from lazyrl.run.options import RunOptions
     plan = launch.new_runs("hopper", ["lamps", "mbpo-sysid"], range(3), {"patience": 3}, out="runs/cmp")
     plan = launch.resume_runs("runs/cmp")                    # or: continue them
     plan, exploration = launch.load_dataset(plan, "hopper")  # ν, and expert_size sized to it
-    launch.train(plan, exploration, epochs=20)
+    launch.train(plan, exploration, epochs=20, options=RunOptions(budget_minutes=60))
 
 (``python scripts/train.py --env hopper --algo lamps mbpo-sysid --seeds 3 --set patience=3
---exploration hopper --epochs 20 --out runs/cmp``.)
+--exploration hopper --epochs 20 --budget-minutes 60 --out runs/cmp``.) :func:`config_runs` gives
+the runs of configs a program made itself.
 
 Several configs train interleaved in one process (:func:`lazyrl.run.runner.train_interleaved`),
 each into ``out/ENV-ALGO``; a single config trains into ``out`` itself. Bad input raises
@@ -28,7 +30,9 @@ from lazyrl.config import Config, make_config, validate
 from lazyrl.datasets.by_name import is_default_name, load_exploration
 from lazyrl.datasets.format import Exploration, stack_seeds
 from lazyrl.errors import LazyRLError
-from lazyrl.run import runner
+from lazyrl.run import rundir, runner
+from lazyrl.run.options import RunOptions
+from lazyrl.util.cache import enable_compilation_cache
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,9 +40,10 @@ class Launch:
   """The runs of one command: a config and a run directory each, and the seeds they share.
 
   ``out`` is the run directory of a single run, or the parent folder of interleaved runs.
-  ``sized`` tells :func:`load_dataset` to size ``expert_size`` to the dataset (new runs whose
-  overrides do not set it). ``shared_exploration``: every seed uses the one default dataset (rolled
-  out with seed :data:`lazyrl.datasets.experts.DEFAULT_DATASET_SEED`) instead of its own.
+  ``sized``: ``expert_size`` is to grow to a larger dataset (:func:`sized_to`, which
+  :func:`load_dataset` and :func:`train` apply; new runs whose overrides do not set it).
+  ``shared_exploration``: every seed uses the one default dataset (rolled out with seed
+  :data:`lazyrl.datasets.experts.DEFAULT_DATASET_SEED`) instead of its own.
   """
 
   configs: tuple[Config, ...]
@@ -70,27 +75,41 @@ class Launch:
 def new_runs(env: str, algos: Sequence[str] = ("lamps",), seeds: Sequence[int] = range(5),
              overrides: Mapping[str, Any] | None = None, out: str | None = None,
              shared_exploration: bool = False) -> Launch:
-  """Fresh runs of ``algos`` on ``env`` (``make_config(env, algo, **overrides)`` each).
-
-  ``out`` defaults to :func:`lazyrl.run.runner.default_out_dir`; with several algorithms each
-  trains into ``out/ENV-ALGO``. ``shared_exploration``: one default dataset for every seed
-  (:func:`load_dataset`).
-  """
-  algos, overrides, seeds = list(algos), dict(overrides or {}), tuple(int(s) for s in seeds)
-  if not algos or not seeds:
-    raise LazyRLError(f"a run needs at least one algorithm and one seed, got algos {algos} and seeds {list(seeds)}")
-  if len(set(seeds)) != len(seeds):
-    raise LazyRLError(f"the seeds list a seed twice: {list(seeds)}")
+  """Fresh runs of ``algos`` on ``env`` (``make_config(env, algo, **overrides)`` each), with
+  ``expert_size`` grown to a larger dataset unless the overrides set it (:func:`config_runs`)."""
+  algos, overrides = list(algos), dict(overrides or {})
   if len(set(algos)) != len(algos):
     raise LazyRLError(f"--algo lists an algorithm twice: {' '.join(algos)}")
   configs = tuple(make_config(env, algo, **overrides) for algo in algos)
+  return config_runs(configs, seeds, out, shared_exploration, sized="expert_size" not in overrides)
+
+
+def config_runs(configs: Sequence[Config], seeds: Sequence[int] = range(5), out: str | None = None,
+                shared_exploration: bool = False, sized: bool = False) -> Launch:
+  """Fresh runs of ``configs`` (one env, distinct algorithms) over ``seeds``.
+
+  ``out`` defaults to :func:`lazyrl.run.rundir.default_out_dir`; with several configs each trains
+  into ``out/ENV-ALGO``. ``shared_exploration``: one default dataset for every seed
+  (:func:`load_dataset`). ``sized``: :func:`train` grows ``expert_size`` to a larger dataset
+  (:func:`expert_size_from_dataset`), as :func:`new_runs` does; else ν is the dataset's first
+  ``config.nu_size`` rows.
+  """
+  configs, seeds = tuple(configs), tuple(int(s) for s in seeds)
+  if not configs or not seeds:
+    raise LazyRLError(f"a run needs at least one algorithm and one seed, got {len(configs)} configs and "
+                      f"seeds {list(seeds)}")
+  if len(set(seeds)) != len(seeds):
+    raise LazyRLError(f"the seeds list a seed twice: {list(seeds)}")
+  if len({c.env for c in configs}) > 1 or len({c.algo for c in configs}) < len(configs):
+    raise LazyRLError(f"the runs of one launch share the env and differ in algorithm, got "
+                      f"{', '.join(f'{c.algo} on {c.env}' for c in configs)}")
   given = out
-  out = out or runner.default_out_dir(*configs)
-  dirs = (out,) if len(configs) == 1 else tuple(os.path.join(out, f"{env}-{algo}") for algo in algos)
+  out = out or rundir.default_out_dir(*configs)
+  env = configs[0].env
+  dirs = (out,) if len(configs) == 1 else tuple(os.path.join(out, f"{env}-{c.algo}") for c in configs)
   if given and os.path.exists(given) and not os.path.isdir(given):
     raise LazyRLError(f"--out {given!r} exists and is not a directory")
-  return Launch(configs, seeds, out, dirs, resume=False, sized="expert_size" not in overrides,
-                shared_exploration=bool(shared_exploration))
+  return Launch(configs, seeds, out, dirs, resume=False, sized=sized, shared_exploration=bool(shared_exploration))
 
 
 def resume_runs(path: str, env: str | None = None) -> Launch:
@@ -99,8 +118,8 @@ def resume_runs(path: str, env: str | None = None) -> Launch:
   They must share the env and the seeds (and match ``env`` when given). The launch's
   :attr:`Launch.epochs` is the run length they were started with (the longest, if they differ).
   """
-  dirs = runner.run_dirs(path)
-  records = [runner.read_run(d) for d in dirs]
+  dirs = rundir.run_dirs(path)
+  records = [rundir.read_run(d) for d in dirs]
   configs = tuple(r["config_obj"] for r in records)
   seeds = records[0]["seeds"]
   envs = {c.env for c in configs}
@@ -142,7 +161,8 @@ def load_dataset(launch: Launch, source: str | os.PathLike | None = None) -> tup
   uses the one rolled out with seed ``s``, each cached and checksummed, as every seeded run of the
   original code rolls out its own), unless ``launch.shared_exploration``; a file is shared by every
   seed. It is rolled out in the configs' physics (``backend`` and ``mjx_solver``). For a launch with ``sized``, every config
-  using ν gets :func:`expert_size_from_dataset`; the launch returned holds the sized configs.
+  using ν gets :func:`expert_size_from_dataset` (:func:`sized_to`); the launch returned holds the
+  sized configs.
   """
   if not launch.uses_exploration:
     return launch, None
@@ -157,11 +177,16 @@ def load_dataset(launch: Launch, source: str | os.PathLike | None = None) -> tup
                                                 backend=backend) for s in launch.seeds])
   else:
     exploration = load_exploration(name, env=launch.env, mjx_solver=solver, backend=backend)
-  if launch.sized:
-    configs = tuple(expert_size_from_dataset(c, exploration) if c.uses_exploration else c
-                    for c in launch.configs)
-    launch = dataclasses.replace(launch, configs=configs)
-  return launch, exploration
+  return sized_to(launch, exploration), exploration
+
+
+def sized_to(launch: Launch, exploration: Exploration | None) -> Launch:
+  """For a launch with ``sized``: its configs that use ν with :func:`expert_size_from_dataset`
+  (the launch returned has ``sized`` off); any other launch as it is."""
+  if not launch.sized or exploration is None:
+    return launch
+  configs = tuple(expert_size_from_dataset(c, exploration) if c.uses_exploration else c for c in launch.configs)
+  return dataclasses.replace(launch, configs=configs, sized=False)
 
 
 LOCOMOTION = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid")
@@ -179,41 +204,55 @@ def cpu_note(launch: Launch) -> str | None:
           f"learns in minutes on a CPU: --env {' / '.join(SMALL_TASKS)}")
 
 
-def make_runs(launch: Launch, exploration: Exploration | None, overwrite: bool = False,
-              devices: int | None = None, epochs: int | None = None, tensorboard: bool = True,
-              step_progress: bool = False, stop_on_nonfinite: bool = False) -> list[runner.Run]:
-  """A :class:`lazyrl.run.runner.Run` per config, ready to step (fresh, or restored if resuming).
+def enable_cache(options: RunOptions) -> str | None:
+  """JAX's persistent compilation cache of ``options.compile_cache``
+  (:func:`lazyrl.util.cache.enable_compilation_cache`); its directory, or None when off."""
+  path = options.compile_cache
+  if path not in (None, "off") and os.path.exists(path) and not os.path.isdir(path):
+    raise LazyRLError(f"--compile-cache {path!r} exists and is not a directory")
+  return enable_compilation_cache(path)
 
-  ``epochs`` is the run length recorded in each run's ``config.json`` (default: for new runs the
-  config's, for resumed ones the recorded one); the other arguments are :class:`runner.Run`'s.
+
+def make_runs(launch: Launch, exploration: Exploration | None, epochs: int | None = None,
+              options: RunOptions = RunOptions()) -> list[runner.Run]:
+  """A :class:`lazyrl.run.runner.Run` per config, ready to step (:meth:`~lazyrl.run.runner.Run.new`,
+  or :meth:`~lazyrl.run.runner.Run.resume` for runs to resume), each holding its folder.
+
+  ``epochs`` is the run length recorded in each run's ``config.json`` (default: for new runs
+  :attr:`Launch.epochs`, for resumed ones the length each recorded). Should one fail, those made
+  before it are closed.
   """
-  return [runner.Run(c, launch.seeds, exploration if c.uses_exploration else None, d,
-                     resume=launch.resume, overwrite=overwrite, devices=devices,
-                     epochs=epochs if epochs is not None or launch.resume else launch.epochs,
-                     tensorboard=tensorboard, step_progress=step_progress,
-                     stop_on_nonfinite=stop_on_nonfinite)
-          for c, d in zip(launch.configs, launch.dirs)]
+  target = epochs if epochs is not None or launch.resume else launch.epochs
+  make = runner.Run.resume if launch.resume else runner.Run.new
+  runs = []
+  try:
+    for c, d in zip(launch.configs, launch.dirs):
+      runs.append(make(c, launch.seeds, exploration if c.uses_exploration else None, d, target, options))
+  except BaseException:
+    for run in runs:
+      run.close()
+    raise
+  return runs
 
 
 def train(launch: Launch, exploration: Exploration | None, epochs: int | None = None,
-          overwrite: bool = False, devices: int | None = None, progress: bool = True,
-          checkpoint_every: int = 1, budget_s: float | None = None, tensorboard: bool = True,
-          step_progress: bool | None = None, stop_on_nonfinite: bool = False) -> bool:
+          options: RunOptions = RunOptions()) -> bool:
   """Trains the launch's runs to ``epochs`` (default :attr:`Launch.epochs`: for resumed runs the
   length they were started with; another ``epochs`` becomes their recorded length, with a line on
-  stderr), interleaved when several; the epochs are compiled first (a line on stderr before and
-  after). True when every run reached it (see :func:`lazyrl.run.runner.train_interleaved` for
-  ``budget_s``, ``progress`` and the exception a frozen seed raises at the end).
-  ``tensorboard``: TensorBoard events in each run's ``tb/``; ``step_progress`` (default:
-  ``progress``): the bar moves within an epoch; ``stop_on_nonfinite``: a NaN / inf stops the run at
-  once instead of freezing its seed.
+  stderr), interleaved when several, as ``options`` says (:class:`lazyrl.run.options.RunOptions`:
+  ``train.py``'s run flags).
+
+  The one way runs are trained: a launch with ``sized`` first grows ``expert_size`` to
+  ``exploration`` (:func:`sized_to`), ``options.compile_cache`` is turned on
+  (:func:`enable_cache`), and the epochs are compiled first (a line on stderr before and after).
+  True when every run reached ``epochs`` (see :func:`lazyrl.run.runner.train_interleaved` for the
+  budget and for the exception a frozen seed raises at the end).
   """
+  enable_cache(options)
+  launch = sized_to(launch, exploration)
   if launch.resume and epochs is not None and epochs != launch.epochs:
     print(f"lazyrl: --epochs {epochs} changes the run length of {launch.out} from the {launch.epochs} "
           f"epochs it was started with (recorded in its config.json)", file=sys.stderr, flush=True)
   target = launch.epochs if epochs is None else epochs
-  runs = make_runs(launch, exploration, overwrite=overwrite, devices=devices, epochs=target,
-                   tensorboard=tensorboard, step_progress=progress if step_progress is None else step_progress,
-                   stop_on_nonfinite=stop_on_nonfinite)
-  return runner.train_interleaved(runs, target, progress=progress, checkpoint_every=checkpoint_every,
-                                  budget_s=budget_s, precompile=True)
+  runs = make_runs(launch, exploration, target, options)
+  return runner.train_interleaved(runs, target, options, precompile=True)

@@ -48,10 +48,9 @@ def mean_se(values: Sequence[float]) -> tuple[float, float]:
 def progress_text(metrics: Mapping[str, np.ndarray]) -> dict[str, str]:
   """Postfix for the progress bar: evaluation return (and success) as mean ± s.e. over seeds."""
   out = {}
-  m, se = mean_se(np.asarray(metrics["eval_return"]))
-  out["return"] = f"{m:.1f}±{se:.1f}"
-  if "success_rate" in metrics:
-    m, se = mean_se(np.asarray(metrics["success_rate"]))
-    out["success"] = f"{m:.2f}±{se:.2f}"
+  for metric, label, digits in (("eval_return", "return", 1), ("success_rate", "success", 2)):
+    if metric in metrics:
+      m, se = mean_se(np.asarray(metrics[metric]))
+      out[label] = f"{m:.{digits}f}±{se:.{digits}f}"
   out["steps"] = f"{int(np.asarray(metrics['env_steps']).max())}"
   return out

@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from lazyrl.run.metrics_log import mean_se  # noqa: E402
 from lazyrl.util.files import atomic_write_bytes  # noqa: E402
 
 # One panel, three lines: the PDAM terms logged by lazyrl.engine.pdam.
@@ -38,8 +39,9 @@ def curve_arrays(rows: Sequence[dict], metric: str) -> tuple[np.ndarray, np.ndar
     if len(vals) == 0:
       continue
     x.append(np.mean([r["env_steps"] for r in rows if r["epoch"] == e]))
-    mean.append(vals.mean())
-    se.append(vals.std() / np.sqrt(len(vals)) if len(vals) > 1 else 0.0)
+    m, s = mean_se(vals)
+    mean.append(m)
+    se.append(s)
   return np.array(x), np.array(mean), np.array(se)
 
 

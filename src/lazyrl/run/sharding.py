@@ -2,7 +2,7 @@
 
 Every leaf of the seed-batched :class:`~lazyrl.engine.mbrl.TrainingState` has the seed axis
 first and seeds never exchange data, so the state is placed with ``NamedSharding(mesh, P("seeds"))``
-and the epoch is ``shard_map`` of the one-device epoch (``runner.epoch_seeds``): each device runs
+and the epoch is ``shard_map`` of the one-device epoch (``programs.epoch_seeds``): each device runs
 it on its own seeds, with no communication between devices (the compiled epoch holds no
 collective). Plain jit propagation would instead all-reduce the stop flag of every vmapped
 ``while_loop`` (MJX's solver, the model-fit loop) across devices at each iteration. One device

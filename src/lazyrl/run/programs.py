@@ -1,0 +1,98 @@
+"""The compiled programs of a run: the init and the epoch of all its seeds, jitted once per config.
+
+Every seed's state is one slice of a seed-batched :class:`~lazyrl.engine.mbrl.TrainingState`; the
+epoch is :func:`lazyrl.engine.mbrl.lamps_step_seeds` (vmapped, one shared clock), on one device or
+on a mesh of them (:mod:`lazyrl.run.sharding`).
+"""
+from __future__ import annotations
+
+import functools
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+
+from lazyrl.run import sharding
+from lazyrl.engine.mbrl import init, lamps_step_seeds
+from lazyrl.config import Config
+from lazyrl.datasets.format import Exploration
+
+# Real steps between the progress reports from inside a compiled epoch (lazyrl.engine.progress).
+PROGRESS_STEPS = 100
+
+
+def progress_every(config: Config) -> int:
+  """The report interval of an epoch with in-epoch progress: :data:`PROGRESS_STEPS` real steps,
+  or a tenth of a shorter epoch."""
+  return max(1, min(PROGRESS_STEPS, config.epoch_length // 10))
+
+
+def seed_keys(seeds: Sequence[int]) -> jax.Array:
+  return jax.vmap(jax.random.key)(jnp.asarray(list(seeds), dtype=jnp.uint32))
+
+
+# Module-level jitted functions: one compilation per (config, number of seeds) per process.
+_init_shared = jax.jit(jax.vmap(init, in_axes=(None, 0, None)), static_argnums=0)
+_init_per_seed = jax.jit(jax.vmap(init, in_axes=(None, 0, 0)), static_argnums=0)
+
+
+def init_seeds(config: Config, keys: jax.Array, exploration: Exploration | None):
+  """The initial states of every seed (``keys`` has one key per seed), jitted: each seed starts from
+  its own dataset when ``exploration`` is per seed (:func:`lazyrl.datasets.format.stack_seeds`),
+  else from the one shared dataset."""
+  if exploration is not None and exploration.per_seed:
+    return _init_per_seed(config, keys, exploration)
+  return _init_shared(config, keys, exploration)
+
+
+def init_on(mesh, config: Config, seeds: Sequence[int], exploration: Exploration | None):
+  """:func:`init_seeds` of ``seeds`` with their keys on ``mesh`` (None: one device)."""
+  return init_seeds(config, sharding.shard_seeds(seed_keys(seeds), mesh), exploration)
+
+
+epoch_seeds = jax.jit(lamps_step_seeds, static_argnums=0, static_argnames="progress_every",
+                      donate_argnums=1)  # vmap, one shared clock
+
+
+@functools.partial(jax.jit, donate_argnums=0)
+def put_seed(states, index, one):
+  """``states`` with seed ``index`` set to ``one`` (a frozen seed's last good state), every leaf
+  but the shared epoch counter, updated in place."""
+  merged = jax.tree.map(lambda a, b: a.at[index].set(b), states, one)
+  return merged.replace(epoch=states.epoch)
+
+
+def make_init(config: Config):
+  """``init_states(keys, exploration)``: jitted init of all seeds (vmapped over keys)."""
+  return functools.partial(init_seeds, config)
+
+
+def state_shapes(config: Config, seeds: Sequence[int], exploration: Exploration | None):
+  """The shapes and dtypes of the seeds' state (``jax.eval_shape`` of their init)."""
+  return jax.eval_shape(make_init(config), seed_keys(seeds), exploration)
+
+
+def make_epoch(config: Config, mesh=None, progress_every: int = 0):
+  """``epoch(states) -> (states, metrics)``: one compiled epoch of every seed (state donated).
+
+  With a ``mesh`` (:func:`lazyrl.run.sharding.seed_mesh`) every device runs the epoch of its seeds.
+  ``progress_every`` > 0 reports the real steps done every that many steps
+  (:mod:`lazyrl.engine.progress`).
+  """
+  extra = _progress_kwargs(progress_every)
+  if mesh is not None:
+    return functools.partial(sharding.epoch_on_mesh, config, mesh, **extra)
+  return functools.partial(epoch_seeds, config, **extra)
+
+
+def _progress_kwargs(progress_every: int) -> dict:
+  """``progress_every`` as a keyword only when it is on: jit keys its cache on the keywords given, so
+  an epoch without reports shares one trace with a plain ``epoch_seeds(config, states)`` call."""
+  return {"progress_every": progress_every} if progress_every else {}
+
+
+def compile_epoch(config: Config, states, mesh=None, progress_every: int = 0):
+  """The epoch of :func:`make_epoch` compiled ahead of time for ``states`` (``lower().compile()``)."""
+  if mesh is None:
+    return epoch_seeds.lower(config, states, **_progress_kwargs(progress_every)).compile()
+  return sharding.epoch_on_mesh.lower(config, mesh, states, **_progress_kwargs(progress_every)).compile()
