@@ -1,4 +1,5 @@
-"""scripts/train.py: bad input gives one line on stderr, exit code 2, no traceback."""
+"""scripts/train.py (``lazyrl.cli.train``): bad input gives one line on stderr, exit code 2, no traceback;
+its run flags are ``RunOptions``."""
 import importlib.util
 import json
 import os
@@ -183,8 +184,38 @@ def test_one_argument_parser_for_the_scripts(capsys):
     p.parse_args(["--n", "two"])
   assert e.value.code == 2
   assert capsys.readouterr().err.splitlines() == ["x.py: error: argument --n: invalid int value: 'two'"]
-  scripts = os.path.join(os.path.dirname(__file__), "..", "scripts")
-  for name in sorted(os.listdir(scripts)):
+  root = os.path.join(os.path.dirname(__file__), "..")
+  for folder in ("scripts", os.path.join("src", "lazyrl", "cli")):
+    for name in sorted(os.listdir(os.path.join(root, folder))):
+      if name.endswith(".py"):
+        text = open(os.path.join(root, folder, name)).read()
+        assert "(argparse.ArgumentParser)" not in text and "argparse.ArgumentParser(" not in text, name
+
+
+def test_the_scripts_are_the_package_programs():
+  """``scripts/X.py`` runs ``lazyrl.cli.X.main``: the program lives in the package."""
+  from lazyrl.cli import train
+  assert train_script.main is train.main
+  root = os.path.join(os.path.dirname(__file__), "..", "scripts")
+  for name in sorted(os.listdir(root)):
     if name.endswith(".py"):
-      text = open(os.path.join(scripts, name)).read()
-      assert "(argparse.ArgumentParser)" not in text and "argparse.ArgumentParser(" not in text, name
+      text = open(os.path.join(root, name)).read()
+      assert f"from lazyrl.cli.{name[:-3]} import main" in text and len(text.splitlines()) < 20, name
+
+
+def test_run_flags_are_the_run_options_by_name():
+  """Every field of ``RunOptions`` but ``started`` is a train.py flag of its name; the defaults
+  agree, and a flag's value reaches its field."""
+  import dataclasses
+  from lazyrl.cli import train
+  from lazyrl.run.options import RunOptions
+  parser = train.build_parser()
+  names = {f.name for f in dataclasses.fields(RunOptions)} - {"started"}
+  assert names <= set(vars(parser.parse_args([])))
+  assert train.run_options(parser.parse_args([])) == RunOptions()
+  got = train.run_options(parser.parse_args(["--no-progress", "--no-tensorboard", "--checkpoint-every", "3",
+                                             "--budget-minutes", "1.5", "--overwrite", "--stop-on-nonfinite",
+                                             "--devices", "2", "--compile-cache", "off"]), started=7.0)
+  assert got == RunOptions(progress=False, tensorboard=False, checkpoint_every=3, budget_minutes=1.5, started=7.0,
+                           overwrite=True, stop_on_nonfinite=True, devices=2, compile_cache="off")
+  assert got.deadline(100.0) == 7.0 + 90.0 and RunOptions().deadline(100.0) is None

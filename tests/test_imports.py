@@ -3,10 +3,11 @@ layer of the package imports only the layers below it.
 
 Layers of ``lazyrl``, bottom to top (a module may import its own folder and any lower layer):
 
-    errors, version, util  ->  envs  ->  config  ->  datasets  ->  engine  ->  run  ->  lazyrl/__init__
+    errors, version, util  ->  envs  ->  config  ->  datasets  ->  engine  ->  run  ->  lazyrl/__init__  ->  cli
 
 ``lazyrl.exact`` (the Figure-2 domains) stands beside them and imports only ``errors``, ``version``,
-``util`` and itself. Every import counts, also one inside a function.
+``util`` and itself; of the others only ``cli`` (the command-line programs) imports it. Every import
+counts, also one inside a function.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SRC = os.path.join(ROOT, "src")
 LAYERS = {"errors": 0, "version": 0, "util": 0, "envs": 1, "config": 2, "datasets": 3, "engine": 4,
-          "run": 5, "": 6}
+          "run": 5, "": 6, "cli": 7}
 EXACT_MAY_IMPORT = {"errors", "version", "util", "exact"}
 
 
@@ -97,7 +98,9 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_graph_sees_the_package():
   graph = _graph()
-  assert {"lazyrl.engine.mbrl", "lazyrl.run.runner", "lazyrl.datasets.by_name", "scripts/train"} <= set(graph)
+  assert {"lazyrl.engine.mbrl", "lazyrl.run.runner", "lazyrl.datasets.by_name", "lazyrl.cli.train",
+          "scripts/train"} <= set(graph)
+  assert "lazyrl.cli.train" in graph["scripts/train"]
   assert "lazyrl.engine.sac" in graph["lazyrl.engine.mbrl"]
   assert "benchmarks/floor" in graph["benchmarks/iteration_time"]
 
@@ -117,7 +120,9 @@ def test_layers_import_only_downward(module):
   layer = _layer(module)
   for dep in graph[module]:
     dep_layer = _layer(dep)
-    if layer == "exact" or dep_layer == "exact":
-      assert layer == "exact" and dep_layer in EXACT_MAY_IMPORT, f"{module} imports {dep}"
+    if layer == "exact":
+      assert dep_layer in EXACT_MAY_IMPORT, f"{module} imports {dep}"
+    elif dep_layer == "exact":
+      assert layer == "cli", f"{module} imports {dep}"
     else:
       assert dep_layer == layer or LAYERS[dep_layer] < LAYERS[layer], f"{module} imports {dep} (a layer above)"

@@ -1,60 +1,41 @@
-"""The ``lazyrl`` command: the repository's scripts as sub-commands.
+"""The ``lazyrl`` command: the command-line programs of :mod:`lazyrl.cli` as sub-commands.
 
-    lazyrl train --env ant --seeds 5                 # scripts/train.py
-    lazyrl compare runs/a runs/b --out cmp           # scripts/compare_runs.py
-    lazyrl make-exploration --env ant --out ant.npz  # scripts/make_exploration.py
-    lazyrl exact helicopter --seeds 10 --out DIR     # scripts/exact_domains.py
+    lazyrl train --env ant --seeds 5                 # lazyrl.cli.train (scripts/train.py)
+    lazyrl compare runs/a runs/b --out cmp           # lazyrl.cli.compare_runs
+    lazyrl make-exploration --env ant --out ant.npz  # lazyrl.cli.make_exploration
+    lazyrl exact helicopter --seeds 10 --out DIR     # lazyrl.cli.exact_domains
     lazyrl --help                                    # the commands
 
-Each command calls its script's ``main(argv)`` with the remaining arguments, so ``lazyrl train X``
-and ``python scripts/train.py X`` are one program (same flags, output and exit codes). The scripts
-are loaded by path from the ``scripts/`` folder of the source tree lazyrl is installed from
-(``pip install -e .``), or from ``$LAZYRL_SCRIPTS_DIR``. An unknown command, or a script that is
-not there, is one line on stderr and exit code 2.
-
-This module imports nothing of lazyrl itself (the scripts do), so it sits outside the package's
-layers.
+Each command calls its module's ``main(argv)`` with the remaining arguments, so ``lazyrl train X``
+and ``python scripts/train.py X`` are one program (same flags, output and exit codes), from any
+install of the package (a wheel, or ``pip install -e .``). A command's module is imported only
+when it runs; ``--help`` reads the modules' docstrings without running them. An unknown command is
+one line on stderr and exit code 2.
 """
 from __future__ import annotations
 
 import ast
+import importlib
 import importlib.metadata
 import importlib.util
-import os
 import sys
 from typing import Callable, Sequence
 
-# command: its script in scripts/
+# command: its module
 COMMANDS: dict[str, str] = {
-    "train": "train.py",
-    "compare": "compare_runs.py",
-    "make-exploration": "make_exploration.py",
-    "exact": "exact_domains.py",
+    "train": "lazyrl.cli.train",
+    "compare": "lazyrl.cli.compare_runs",
+    "make-exploration": "lazyrl.cli.make_exploration",
+    "exact": "lazyrl.cli.exact_domains",
 }
-SCRIPTS_ENV = "LAZYRL_SCRIPTS_DIR"
 PROG = "lazyrl"
 
 
-def scripts_dir() -> str:
-  """``$LAZYRL_SCRIPTS_DIR``, else ``scripts/`` beside ``src/`` of this source tree."""
-  env = os.environ.get(SCRIPTS_ENV)
-  if env:
-    return env
-  src = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # .../src
-  return os.path.join(os.path.dirname(src), "scripts")
-
-
-def script_path(command: str) -> str:
-  return os.path.join(scripts_dir(), COMMANDS[command])
-
-
-def summary(path: str) -> str:
-  """The first line of a script's docstring (read without running it), or why there is none."""
-  try:
-    with open(path, encoding="utf-8") as f:
-      doc = ast.get_docstring(ast.parse(f.read(), path)) or ""
-  except (OSError, SyntaxError, UnicodeDecodeError):
-    return f"(not found: {path})"
+def summary(module: str) -> str:
+  """The first line of a module's docstring, read from its file without running it."""
+  path = importlib.util.find_spec(module).origin
+  with open(path, encoding="utf-8") as f:
+    doc = ast.get_docstring(ast.parse(f.read(), path)) or ""
   return doc.strip().splitlines()[0] if doc.strip() else ""
 
 
@@ -63,37 +44,15 @@ def usage() -> str:
   lines = [f"usage: {PROG} COMMAND [ARGS ...]", "",
            "Lazy model-based RL (LAMPS, LAMPS-MM and their baselines) in JAX on Brax/MJX.", "",
            "commands:"]
-  for name in COMMANDS:
-    lines.append(f"  {name:<{width}}  {summary(script_path(name)).replace('``', '')}")
-  lines += ["", f"Each runs its script ({', '.join(COMMANDS.values())}) in {scripts_dir()}.",
-            f"'{PROG} COMMAND --help' gives a command's flags; '{PROG} --version' the version."]
+  for name, module in COMMANDS.items():
+    lines.append(f"  {name:<{width}}  {summary(module).replace('``', '')}")
+  lines += ["", f"'{PROG} COMMAND --help' gives a command's flags; '{PROG} --version' the version."]
   return "\n".join(lines)
 
 
-class ConsoleError(Exception):
-  """A one-line message for stderr (exit code 2)."""
-
-
 def load_main(command: str) -> Callable[[Sequence[str]], int | None]:
-  """The ``main`` function of ``command``'s script, loaded by path."""
-  path = script_path(command)
-  if not os.path.isfile(path):
-    raise ConsoleError(
-        f"'{PROG} {command}' runs scripts/{COMMANDS[command]} of lazyrl's source tree, which is not at "
-        f"{path}; install lazyrl from a source checkout (pip install -e .) or set {SCRIPTS_ENV}")
-  name = "lazyrl_script_" + COMMANDS[command][:-3]
-  spec = importlib.util.spec_from_file_location(name, path)
-  module = importlib.util.module_from_spec(spec)
-  sys.modules[name] = module  # dataclasses and pickling look the module up by name
-  try:
-    spec.loader.exec_module(module)
-  except BaseException:
-    sys.modules.pop(name, None)
-    raise
-  main = getattr(module, "main", None)
-  if not callable(main):
-    raise ConsoleError(f"{path} has no main(argv) function")
-  return main
+  """The ``main`` function of ``command``'s module."""
+  return importlib.import_module(COMMANDS[command]).main
 
 
 def version() -> str:
@@ -104,7 +63,7 @@ def version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-  """``lazyrl COMMAND ARGS``: runs the command's script ``main(ARGS)``; its exit code."""
+  """``lazyrl COMMAND ARGS``: runs the command's ``main(ARGS)``; its exit code."""
   argv = list(sys.argv[1:] if argv is None else argv)
   choices = ", ".join(COMMANDS)
   if argv and argv[0] in ("-h", "--help", "help"):
@@ -113,16 +72,12 @@ def main(argv: Sequence[str] | None = None) -> int:
   if argv and argv[0] == "--version":
     print(f"{PROG} {version()}")
     return 0
-  try:
-    if not argv:
-      raise ConsoleError(f"a command is required; valid choices: {choices} ('{PROG} --help' for more)")
-    if argv[0] not in COMMANDS:
-      raise ConsoleError(f"unknown command {argv[0]!r}; valid choices: {choices}")
-    script_main = load_main(argv[0])
-  except ConsoleError as e:
-    print(f"{PROG}: error: {e}", file=sys.stderr)
+  if not argv or argv[0] not in COMMANDS:
+    problem = "a command is required" if not argv else f"unknown command {argv[0]!r}"
+    print(f"{PROG}: error: {problem}; valid choices: {choices}" + ("" if argv else f" ('{PROG} --help' for more)"),
+          file=sys.stderr)
     return 2
-  code = script_main(argv[1:])
+  code = load_main(argv[0])(argv[1:])
   return 0 if code is None else code
 
 
