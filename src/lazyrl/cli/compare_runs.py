@@ -12,7 +12,7 @@ of them is an error. Folders of one algorithm with different configs stay apart,
 their folder names.
 
 Writes ``DIR/compare.md``: per entry, the epochs every seed finished, the logged env steps, each
-metric (mean ± s.e. over seeds) at the **last epoch all entries finished** (the fair comparison:
+metric (mean ± s.e. over seeds, ddof 0) at the **last epoch all entries finished** (the fair comparison:
 same number of epochs), at the entry's own last epoch and its best epoch, and the median wall time
 of an epoch; then per metric, its value at fixed logged env-step counts (``--at-steps``; default
 four, up to the fewest final steps of any entry), a seed's value at S being that of its last epoch
@@ -272,7 +272,8 @@ def steps_table(runs: Mapping[str, list[dict]], metric: str, at_steps: Sequence[
     cells = [label] + [_mean_se_cell([value_at(c, s) for c in curves]) if s <= reached else "—"
                        for s in at_steps]
     table.append(cells + [_mean_se_cell([mean_over_steps(c, end) for c in curves])])
-  note = (f"A cell is the mean ± s.e. over seeds of each seed's {metric} at its last epoch logged at "
+  note = (f"A cell is the mean ± s.e. (the standard deviation with ddof 0 over √seeds) over seeds of "
+          f"each seed's {metric} at its last epoch logged at "
           f"≤ that many env steps (— where a seed has no such epoch or the run stopped short of it), and "
           f"the AUC per seed the trapezoid area under {metric} over logged env steps from its first epoch to "
           f"E = {end:.0f} (the fewest final steps of any run; interpolated linearly at E) divided by that "
