@@ -87,7 +87,6 @@ def unit_functions(config):
 
   comps = mbrl.components(config)
   spec, env, networks, update = comps.spec, comps.env, comps.networks, comps.update
-  lo, hi = config.model_min_logvar, config.model_max_logvar
   model_minibatch = model_fit.make_minibatch_step(config)
 
   def full_ring(state):
@@ -141,9 +140,8 @@ def unit_functions(config):
     x = ensemble.inputs(d["obs"], d["action"])
     y = ensemble.targets(d["obs"], d["next_obs"], d["reward"])
     valid = jnp.ones((config.model_batch_size,), bool)
-    params, opt_state, _, _ = minibatch_step(state, key)(model.params, model.opt_state,
-                                                         model.normalizer(x), y, valid, rows, key)
-    return model.replace(params=params, opt_state=opt_state)
+    model, _, _ = minibatch_step(state, key)(model, model.normalizer(x), y, valid, rows, key)
+    return model
 
   def model_epoch(state, model, key):
     data = state.model_data  # not filled (measure_units): the holdout has the state's real size
@@ -152,7 +150,7 @@ def unit_functions(config):
     idx = order[:model_fit.validation_width(config, data.storage)]
     x = model.normalizer(ensemble.inputs(data.data["obs"][idx], data.data["action"][idx]))
     y = ensemble.targets(data.data["obs"][idx], data.data["next_obs"][idx], data.data["reward"][idx])
-    val = model_fit.holdout_score(model.params, x, y, count, config.model_score_chunk, lo, hi)
+    val = model_fit.holdout_score(model, x, y, count, config.model_score_chunk)
     # Feed the score back so the work is not dead code (a no-op on the parameters' values).
     params = jax.tree.map(lambda p: p + 0.0 * jnp.sum(val), model.params)
     return model.replace(params=params)
@@ -162,8 +160,7 @@ def unit_functions(config):
     model = state.model
     obs = state.model_data.data["obs"][:config.rollout_batch_size]  # start states: drawn once per rollout
     action, _ = networks.sample(state.sac.actor_params, obs, k_act)
-    next_obs, reward = ensemble.sample_next(model.params, model.normalizer, model.elites, obs, action,
-                                            k_model, lo, hi)
+    next_obs, reward = model.sample(obs, action, k_model)
     done = jax.vmap(spec.termination)(next_obs)
     return replay.add_batch(rollout_data, dict(obs=obs, action=action, reward=reward,
                                                next_obs=next_obs, done=done), mask=~done)

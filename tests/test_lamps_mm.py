@@ -14,7 +14,7 @@ import numpy as np
 from lazyrl.engine.networks import Networks
 from lazyrl.engine import mbrl, mm, pdam
 from lazyrl.engine import replay
-from lazyrl.engine import ensemble
+from lazyrl.engine import ensemble, model_fit
 
 from engine_helpers import exploration, single_init, single_step, tiny_config
 
@@ -28,6 +28,14 @@ def _run(cfg, epochs, seed=3):
     state, m = single_step(cfg, state)
     out.append({k: np.asarray(v) for k, v in jax.device_get(m).items()})
   return state, out
+
+
+def _model(cfg, params):
+  """``params`` as the ensemble the fit hands its extra loss (the loss reads ``forward``)."""
+  members, in_size = params[0]["w"].shape[:2]
+  return model_fit.ModelState(params=params, opt_state=(), normalizer=ensemble.identity_normalizer(in_size),
+                              elites=jnp.arange(members, dtype=jnp.int32),
+                              min_logvar=cfg.model_min_logvar, max_logvar=cfg.model_max_logvar)
 
 
 def test_mm_weight_zero_is_lamps_and_diagnostics_change_nothing():
@@ -110,7 +118,7 @@ def test_value_moment_loss_against_numpy():
   x = jax.random.normal(jax.random.PRNGKey(2), (2, 4, obs_size + act_size))
   loss_fn = mm.make_value_moment_loss(cfg, networks, lambda o: o[0] > 2.5, ring, data, jax.random.PRNGKey(4))
   k = jax.random.PRNGKey(3)
-  got = float(jax.jit(loss_fn)(params, x, rows, valid, k))
+  got = float(jax.jit(loss_fn)(_model(cfg, params), x, rows, valid, k))
   # Reference: the same draws (eps from the same key split), values by the deterministic actor.
   mean, logvar = (np.asarray(t, np.float64) for t in ensemble.forward(params, x, cfg.model_min_logvar,
                                                                          cfg.model_max_logvar))
@@ -135,7 +143,7 @@ def test_value_moment_loss_against_numpy():
   want = 0.5 * np.sum(np.mean(per, axis=0))
   np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
   # The gradient reaches the model (the ring is a constant of the loss).
-  g = jax.jit(jax.grad(lambda p: loss_fn(p, x, rows, valid, k)))(params)
+  g = jax.jit(jax.grad(lambda p: loss_fn(_model(cfg, p), x, rows, valid, k)))(params)
   assert all(np.isfinite(np.asarray(l)).all() for l in jax.tree.leaves(g))
   assert any(np.abs(np.asarray(l)).sum() > 0 for l in jax.tree.leaves(g))
   # The ring wraps: a third and fourth push overwrite slots 2 and 0.
@@ -163,7 +171,7 @@ def test_value_moment_loss_gaussian_policy():
   @jax.jit
   def value_and_grad(ring):
     fn = mm.make_value_moment_loss(cfg, networks, lambda s: jnp.bool_(False), ring, data, jax.random.PRNGKey(4))
-    return jax.value_and_grad(lambda p: fn(p, x, rows, valid, k))(params)
+    return jax.value_and_grad(lambda p: fn(_model(cfg, p), x, rows, valid, k))(params)
 
   zero, _ = value_and_grad(empty)
   loss, g = value_and_grad(full)
@@ -214,7 +222,7 @@ def test_one_value_sampling_is_an_unbiased_estimate_of_all():
   def losses(sampling, r, keys):
     cfg = tiny_config(ENV, "lamps-mm", mm_value_sampling=sampling, **kw)
     fn = mm.make_value_moment_loss(cfg, networks, lambda o: o[0] > 2.5, r, data, jax.random.PRNGKey(4))
-    return np.asarray(jax.jit(jax.vmap(lambda k: fn(params, x, rows, valid, k)))(keys))
+    return np.asarray(jax.jit(jax.vmap(lambda k: fn(_model(cfg, params), x, rows, valid, k)))(keys))
 
   keys = jax.random.split(jax.random.PRNGKey(7), 400)
   # per-slot terms: "all" over a ring holding only slot k (the draws s'' share the key's eps)

@@ -53,9 +53,7 @@ def test_recovers_linear_gaussian_system(fitted):
   obs = rng.normal(size=(500, OBS))
   act = rng.uniform(-1, 1, size=(500, ACT))
   z = np.concatenate([obs, act], -1)
-  x = model.normalizer(jnp.asarray(z, jnp.float32))
-  mean, logvar = ensemble.forward(model_fit.ensemble.take_members(model.params, model.elites), x,
-                                  cfg.model_min_logvar, cfg.model_max_logvar)
+  mean, logvar = model.predict(jnp.asarray(obs, jnp.float32), jnp.asarray(act, jnp.float32))  # the elites
   true = np.concatenate([z @ A, (z @ c)[:, None]], -1)
   err = np.mean((np.asarray(mean) - true) ** 2)
   assert err < 0.01 * np.var(true), (err, np.var(true))
@@ -87,9 +85,35 @@ def test_elites_are_the_best_holdout_members():
   # and they are ordered by an independent holdout-style score on all data
   z = np.concatenate([data["obs"], data["action"]], -1)
   y = np.concatenate([data["next_obs"] - data["obs"], data["reward"][:, None]], -1)
-  mean, _ = ensemble.forward(out.params, out.normalizer(jnp.asarray(z, jnp.float32)), -10.0, 0.5)
+  mean, _ = out.forward(out.normalizer(jnp.asarray(z, jnp.float32)))
   score = np.mean((np.asarray(mean) - y) ** 2, axis=(1, 2))
   assert elites == set(np.argsort(score)[:4].tolist())
+
+
+def test_model_state_carries_the_config_bounds():
+  """The log-variance bounds travel with the ensemble as static fields (not leaves): ``init_model``
+  takes them from the config, a fit keeps them, and ``predict`` / ``sample`` use them."""
+  cfg = config(model_min_logvar=-3.0, model_max_logvar=-1.0, num_epochs_train_model=1)
+  model = model_fit.init_model(cfg, jax.random.key(0), OBS, ACT)
+  assert (model.min_logvar, model.max_logvar) == (-3.0, -1.0)
+  arrays = (model.params, model.opt_state, model.normalizer, model.elites)
+  assert len(jax.tree.leaves(model)) == len(jax.tree.leaves(arrays))
+  _, _, data = linear_system(n=200)
+  out, _ = jax.jit(model_fit.fit, static_argnums=0)(cfg, model, ring_of(data, 200), jax.random.key(1))
+  assert (out.min_logvar, out.max_logvar) == (-3.0, -1.0)
+  obs, act = jnp.asarray(data["obs"][:8], jnp.float32), jnp.asarray(data["action"][:8], jnp.float32)
+  x = out.normalizer(ensemble.inputs(obs, act))
+  elites = ensemble.take_members(out.params, out.elites)
+  mean, logvar = out.predict(obs, act)
+  assert logvar.shape == (cfg.num_elites, 8, OBS + 1)
+  want_mean, want_logvar = ensemble.forward(elites, x, -3.0, -1.0)
+  np.testing.assert_array_equal(np.asarray(mean), np.asarray(want_mean))
+  np.testing.assert_array_equal(np.asarray(logvar), np.asarray(want_logvar))
+  assert not np.allclose(np.asarray(logvar), np.asarray(ensemble.forward(elites, x, -10.0, 0.5)[1]))
+  key = jax.random.key(2)
+  np.testing.assert_array_equal(
+      np.asarray(out.sample(obs, act, key)[0]),
+      np.asarray(ensemble.sample_next(out.params, out.normalizer, out.elites, obs, act, key, -3.0, -1.0)[0]))
 
 
 @pytest.mark.parametrize("count", [1, 37, 100, 333, 500])
@@ -110,10 +134,9 @@ def test_holdout_score_chunked_matches_numpy(count):
     if i < len(params64) - 1:
       h = h / (1.0 + np.exp(-h))  # silu (mbrl-lib's swish)
   want = np.mean((h[..., : OBS + 1] - np.asarray(y, np.float64)[np.asarray(idx)[:count]]) ** 2, axis=(1, 2))
-  score = jax.jit(model_fit.holdout_score, static_argnums=(4, 5, 6))
+  score = jax.jit(model_fit.holdout_score, static_argnums=4)
   for chunk in (0, 64, 100, 499, 500, 4096):
-    got = np.asarray(score(model.params, x[idx], y[idx], jnp.int32(count), chunk, cfg.model_min_logvar,
-                           cfg.model_max_logvar))
+    got = np.asarray(score(model, x[idx], y[idx], jnp.int32(count), chunk))
     np.testing.assert_allclose(got, want, rtol=2e-5, err_msg=f"chunk {chunk}")
 
 

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 
 from lazyrl.exact import finite_mdp as fm
-from lazyrl.engine import pdam
+from lazyrl.engine import ensemble, pdam, values
 
 from test_identities import _instance, np_occupancy, np_performance, sizes
 
@@ -95,7 +95,7 @@ def test_sampled_batches_estimate_the_terms():
   q, _, model_value, V, Q = _tabular(M_hat, c, pi_hat, gamma)
   pi = jnp.asarray(pi_hat)
   sample = lambda obs, k: (jax.random.categorical(k, jnp.log(pi[obs])), jnp.zeros(obs.shape))  # α = 0
-  v_mc = lambda obs: pdam.policy_value(q, sample, obs, jax.random.PRNGKey(obs.shape[0]), 64)
+  v_mc = lambda obs: values.policy_value(q, sample, obs, jax.random.PRNGKey(obs.shape[0]), 64)
   np.testing.assert_allclose(np.asarray(v_mc(jnp.arange(4))), V, atol=0.15 * np.abs(V).max())
   v = lambda s: jnp.asarray(V)[s]
   rng = np.random.default_rng(0)
@@ -124,11 +124,11 @@ def test_gaussian_expected_value_closed_form():
   logvar = jnp.log(jnp.array([[[0.04, 0.25, 1.0]], [[0.01, 0.09, 1.0]]])) + jnp.zeros((2, 3, 3))
   draws = 20_000
   eps = jax.random.normal(key, (draws, 2, 3, 2), jnp.float64)
-  nxt = pdam.gaussian_next_obs(obs, mean, logvar, eps).reshape(draws * 2, 3, 2)
+  nxt = ensemble.draw_next_obs(obs, mean, logvar, eps).reshape(draws * 2, 3, 2)
   v = lambda x: jnp.sum(x ** 2, -1)
-  est = np.asarray(pdam.expected_value(v, nxt))
+  est = np.asarray(values.expected_value(v, nxt))
   mu, var = np.asarray(mean)[..., :2], np.exp(np.asarray(logvar))[..., :2]
   exact = np.mean(((np.asarray(obs) + mu) ** 2 + var).sum(-1), axis=0)
   np.testing.assert_allclose(est, exact, rtol=0.02)
   # Terminal draws count 0.
-  assert np.allclose(pdam.expected_value(v, nxt, termination=lambda x: x[0] > -1e9), 0.0)
+  assert np.allclose(values.expected_value(v, nxt, termination=lambda x: x[0] > -1e9), 0.0)

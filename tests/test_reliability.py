@@ -276,7 +276,7 @@ def test_rollout_flags_nonfinite_predictions():
           "next_obs": ((3,), jnp.float32), "done": ((), jnp.bool_)}
   buf = replay.init(40, spec)
   run = jax.jit(lambda start: rollouts.branched_rollout(
-      cfg, model, policy, lambda o: jnp.bool_(False), start, jnp.int32(3), buf, jax.random.key(1),
+      model, policy, lambda o: jnp.bool_(False), start, jnp.int32(3), buf, jax.random.key(1),
       with_finite=True))
   stored, ok = run(jnp.ones((4, 3)))
   assert bool(ok) and int(stored.size) == 12

@@ -3,7 +3,9 @@
 The ensemble is a list of layers whose weights carry a leading member axis, ``W: (E, in, out)``,
 so a forward pass is one batched matmul per layer for all members (no vmap of small matmuls).
 Inputs are ``[obs, action]`` normalised by :class:`Normalizer`; targets are ``[next_obs - obs,
-reward]``. Log-variances are soft-bounded to ``[min_logvar, max_logvar]`` (constants).
+reward]``. Log-variances are soft-bounded to ``[min_logvar, max_logvar]``. These are the pure
+functions of the parameters; the epoch holds the ensemble as :class:`lazyrl.engine.model_fit.ModelState`
+(parameters, normalizer, elites and the bounds), whose methods are these functions.
 """
 from __future__ import annotations
 
@@ -111,13 +113,27 @@ def take_members(params: Params, members: jax.Array) -> Params:
   return [{k: v[members] for k, v in layer.items()} for layer in params]
 
 
+def predict(params: Params, normalizer: Normalizer, members: jax.Array, obs: jax.Array,
+            action: jax.Array, min_logvar: float, max_logvar: float) -> tuple[jax.Array, jax.Array]:
+  """Mean and bounded log-variance of the members ``members`` (indices, e.g. the elites) for raw
+  ``obs`` and ``action``.
+
+  Args:
+    obs, action: ``(B, ·)`` (every member predicts every row) or ``(M, B, ·)`` (member m
+      predicts row block m).
+  Returns:
+    ``(mean, logvar)``, each ``(M, B, obs + 1)``.
+  """
+  return forward(take_members(params, members), normalizer(inputs(obs, action)), min_logvar, max_logvar)
+
+
 def sample_next(params: Params, normalizer: Normalizer, elites: jax.Array, obs: jax.Array,
                 action: jax.Array, key: jax.Array, min_logvar: float, max_logvar: float
                 ) -> tuple[jax.Array, jax.Array]:
   """mbrl-lib ``ModelEnv.step(sample=True)`` with ``random_model`` propagation (docs/algorithm.md §1.3).
 
-  The batch is randomly permuted and split evenly among the elites; each elite predicts its share,
-  and the output is ``μ + exp(ℓ/2)·ε`` for every dim, reward included.
+  The batch is randomly permuted and split evenly among the elites; each elite predicts its share
+  (:func:`predict`), and the output is ``μ + exp(ℓ/2)·ε`` for every dim, reward included.
 
   Returns:
     ``(next_obs, reward)`` of shapes ``(B, obs)`` and ``(B,)``.
@@ -126,11 +142,20 @@ def sample_next(params: Params, normalizer: Normalizer, elites: jax.Array, obs: 
   k = elites.shape[0]
   perm_key, noise_key = jax.random.split(key)
   perm = jax.random.permutation(perm_key, b)
-  x = normalizer(inputs(obs, action))[perm].reshape(k, b // k, -1)
-  mean, logvar = forward(take_members(params, elites), x, min_logvar, max_logvar)
+  block = lambda a: a[perm].reshape(k, b // k, -1)   # elite e's rows
+  mean, logvar = predict(params, normalizer, elites, block(obs), block(action), min_logvar, max_logvar)
   draw = mean + jnp.exp(0.5 * logvar) * jax.random.normal(noise_key, mean.shape, mean.dtype)
   draw = jnp.zeros((b, draw.shape[-1]), draw.dtype).at[perm].set(draw.reshape(b, -1))
   return obs + draw[:, :-1], draw[:, -1]
+
+
+def draw_next_obs(obs: jax.Array, mean: jax.Array, logvar: jax.Array, eps: jax.Array) -> jax.Array:
+  """Reparameterised next-observation draws of members predicting ``[Δobs, reward]``.
+
+  ``s'' = s + μ_Δ + exp(ℓ_Δ/2)·ε``; ``mean``/``logvar`` ``(..., obs+1)`` (the reward column is
+  dropped), ``eps`` broadcastable to ``mean[..., :-1]``; differentiable in ``mean`` and ``logvar``.
+  """
+  return obs + mean[..., :-1] + jnp.exp(0.5 * logvar[..., :-1]) * eps
 
 
 def inputs(obs: jax.Array, action: jax.Array) -> jax.Array:

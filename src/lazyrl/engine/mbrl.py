@@ -257,7 +257,7 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
   model = model.replace(params=numerics.inject(config, state, "model_params", model.params))
   start = numerics.inject(config, state, "model_predictions", start)
   sample = functools.partial(c.networks.sample, state.sac.actor_params)
-  out = rollouts.branched_rollout(config, model, sample, c.spec.termination, start,
+  out = rollouts.branched_rollout(model, sample, c.spec.termination, start,
                                   rollouts.rollout_length(config, state.epoch), state.rollouts, k_roll,
                                   with_finite=config.check_finite)
   rollout_data, predictions_ok = out if config.check_finite else (out, jnp.bool_(True))

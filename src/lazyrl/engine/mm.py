@@ -11,7 +11,7 @@ averaged over the training minibatch and over the value functions V_k of the las
 the paper prescribes for FitModel. Details (lazyrl choices):
 
 * V_k is the soft value of epoch k's actor and critic at that epoch's end
-  (:func:`lazyrl.engine.pdam.soft_value` with one sampled action per state,
+  (:func:`lazyrl.engine.values.soft_value` with one sampled action per state,
   reparameterised, α_k of that epoch; deterministic policy: its action). Their parameters live in
   the fixed-size ring :class:`ValueRing` inside the training state, filled at every epoch end
   (slot ``epoch % K``); unfilled slots are masked, so epoch 0's fits have no value term.
@@ -40,8 +40,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from lazyrl.engine import ensemble, pdam, replay
-from lazyrl.engine.pdam import soft_value
+from lazyrl.engine import ensemble, replay, values
 
 
 @struct.dataclass
@@ -94,8 +93,8 @@ def real_values(networks, ring: ValueRing, data: replay.Ring, key: jax.Array,
     keys = jax.random.split(jax.random.fold_in(key, i), k_slots)
 
     def value(actor, critic, alpha, k):
-      v = lambda o: soft_value(networks, actor, critic, alpha, o, k, 1)
-      return pdam.next_value(v, nxt, done)
+      v = lambda o: values.soft_value(networks, actor, critic, alpha, o, k, 1)
+      return values.next_value(v, nxt, done)
 
     vals = jax.vmap(value)(ring.actor_params, ring.critic_params, ring.alpha, keys)  # (K, chunk)
     return jax.lax.dynamic_update_slice_in_dim(out, vals.astype(out.dtype), start, axis=1)
@@ -106,29 +105,29 @@ def real_values(networks, ring: ValueRing, data: replay.Ring, key: jax.Array,
 
 def make_value_moment_loss(config, networks, termination, ring: ValueRing, data: replay.Ring,
                            key: jax.Array, real: jax.Array | None = None):
-  """The LAMPS-MM extra loss for :func:`lazyrl.engine.model_fit.fit` (module docstring).
+  """The LAMPS-MM extra loss for :func:`lazyrl.engine.model_fit.fit` (module docstring):
+  ``loss(model, x, rows, valid, key)``, ``model`` the ensemble being trained (its ``forward``).
 
   ``key`` draws the actions of :func:`real_values`, computed here, once per fit, unless ``real``
   (its ``(K, storage)`` result) is given (``benchmarks/floor.py`` times the two apart)."""
   ring = jax.lax.stop_gradient(ring)
-  lo, hi = config.model_min_logvar, config.model_max_logvar
   weights = ring.filled.astype(jnp.float32)
   samples = config.mm_model_samples
   real_all = jax.lax.stop_gradient(real_values(networks, ring, data, key) if real is None else real)
 
-  def loss(params, x, rows, valid, key):
+  def loss(model, x, rows, valid, key):
     obs = data.data["obs"][rows]
     e, b, d = obs.shape
-    mean, logvar = ensemble.forward(params, x, lo, hi)                   # (E, B, out)
+    mean, logvar = model.forward(x)                                      # (E, B, out)
     k_eps, k_v = jax.random.split(key)
     eps = jax.random.normal(k_eps, (samples, e, b, d), mean.dtype)
-    draws = pdam.gaussian_next_obs(obs, mean, logvar, eps).reshape(samples, e * b, d)
+    draws = ensemble.draw_next_obs(obs, mean, logvar, eps).reshape(samples, e * b, d)
     w = valid.astype(jnp.float32)
 
     def one_value(actor, critic, alpha, real, k):
-      v_model = lambda o: soft_value(networks, actor, critic, alpha, o, k, 1)
-      model = pdam.expected_value(v_model, draws, termination)         # (E·B,)
-      err = jnp.abs(real[rows] - model.reshape(e, b))
+      v_model = lambda o: values.soft_value(networks, actor, critic, alpha, o, k, 1)
+      expected = values.expected_value(v_model, draws, termination)    # (E·B,)
+      err = jnp.abs(real[rows] - expected.reshape(e, b))
       return jnp.sum(err * w, axis=-1) / jnp.maximum(jnp.sum(w), 1.0)  # (E,)
 
     if config.mm_value_sampling == "one":  # one filled V_k, uniformly (none filled: weight 0)

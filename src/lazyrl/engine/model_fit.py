@@ -10,6 +10,11 @@ the buffer's storage; the dynamic sizes are masks. Adam moments persist across c
 An optional ``extra_loss`` (LAMPS-MM's value-moment loss, ``lazyrl.engine.mm``) is added to
 the minibatch NLL; without it the fit is exactly the one above (same program, same numbers).
 Validation scores, early stopping and elites always use the mean-prediction MSE.
+
+The ensemble the epoch carries is a :class:`ModelState`: parameters, Adam moments, input
+normalizer, elites and the config's log-variance bounds, with the predictions the fit, the
+rollouts, the PDAM diagnostics and LAMPS-MM's loss make (``forward``, ``nll``, ``mse``,
+``predict``, ``sample``).
 """
 from __future__ import annotations
 
@@ -27,10 +32,45 @@ from lazyrl.util.jax_utils import tree_where
 
 @struct.dataclass
 class ModelState:
+  """The ensemble as every part of the epoch uses it: the fit trains it, the rollouts sample from
+  it, the PDAM diagnostics and LAMPS-MM's loss predict with it.
+
+  ``params`` and ``opt_state`` (Adam moments, persisting across fits), the input ``normalizer``
+  and the ``elites`` (from the last fit) are arrays; the log-variance bounds are static fields set
+  once from the config (:func:`init_model`). The methods are the functions of
+  :mod:`lazyrl.engine.ensemble` with these bound.
+  """
+
   params: ensemble.Params
   opt_state: Any
   normalizer: ensemble.Normalizer
   elites: jax.Array  # (num_elites,) int32
+  min_logvar: float = struct.field(pytree_node=False)
+  max_logvar: float = struct.field(pytree_node=False)
+
+  def forward(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Every member's mean and log-variance for normalised inputs ``x`` (:func:`ensemble.forward`)."""
+    return ensemble.forward(self.params, x, self.min_logvar, self.max_logvar)
+
+  def nll(self, x: jax.Array, y: jax.Array, mask: jax.Array) -> jax.Array:
+    """The Gaussian NLL summed over members (:func:`ensemble.nll_loss`)."""
+    return ensemble.nll_loss(self.params, x, y, mask, self.min_logvar, self.max_logvar)
+
+  def mse(self, x: jax.Array, y: jax.Array, mask: jax.Array) -> jax.Array:
+    """Per-member MSE of the mean prediction: ``(E,)`` (:func:`ensemble.mse_score`)."""
+    return ensemble.mse_score(self.params, x, y, mask, self.min_logvar, self.max_logvar)
+
+  def predict(self, obs: jax.Array, action: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Every elite's mean and log-variance for every row of raw ``obs``, ``action``:
+    ``(num_elites, B, obs + 1)`` each (:func:`ensemble.predict`)."""
+    return ensemble.predict(self.params, self.normalizer, self.elites, obs, action,
+                            self.min_logvar, self.max_logvar)
+
+  def sample(self, obs: jax.Array, action: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """One model step, ``(next_obs, reward)``, by ``random_model`` propagation over the elites
+    (:func:`ensemble.sample_next`)."""
+    return ensemble.sample_next(self.params, self.normalizer, self.elites, obs, action, key,
+                                self.min_logvar, self.max_logvar)
 
 
 def make_optimizer(config) -> optax.GradientTransformation:
@@ -40,11 +80,14 @@ def make_optimizer(config) -> optax.GradientTransformation:
 
 
 def init_model(config, key: jax.Array, obs_size: int, action_size: int) -> ModelState:
+  """A fresh ensemble (:func:`ensemble.init_params`), identity normalizer, the first ``num_elites``
+  members as elites and the config's log-variance bounds."""
   params = ensemble.init_params(key, config.ensemble_size, obs_size + action_size, obs_size + 1,
                                 config.model_hidden_size, config.model_num_layers)
   return ModelState(params=params, opt_state=make_optimizer(config).init(params),
                     normalizer=ensemble.identity_normalizer(obs_size + action_size),
-                    elites=jnp.arange(config.num_elites, dtype=jnp.int32))
+                    elites=jnp.arange(config.num_elites, dtype=jnp.int32),
+                    min_logvar=config.model_min_logvar, max_logvar=config.model_max_logvar)
 
 
 def random_order(key: jax.Array, n_valid: jax.Array, storage: int) -> jax.Array:
@@ -77,74 +120,77 @@ def num_minibatches(config, n_train: jax.Array) -> jax.Array:
   return (n_train + config.model_batch_size - 1) // config.model_batch_size
 
 
-def holdout_score(params: ensemble.Params, x: jax.Array, y: jax.Array, count: jax.Array, chunk: int,
-                  min_logvar: float, max_logvar: float) -> jax.Array:
+def holdout_score(model: ModelState, x: jax.Array, y: jax.Array, count: jax.Array, chunk: int) -> jax.Array:
   """Per-member MSE of the mean prediction over the first ``count`` of the validation rows ``x``/``y``: ``(E,)``.
 
-  ``ensemble.mse_score`` computed in ``ceil(count / chunk)`` contiguous chunks of ``chunk`` rows (a
-  loop with a dynamic trip count), so its cost follows the rows that hold data, not the ring's
+  ``model.mse`` computed in ``ceil(count / chunk)`` contiguous chunks of ``chunk`` rows (a loop
+  with a dynamic trip count), so its cost follows the rows that hold data, not the ring's
   storage. ``chunk == 0``: one pass over every row, unused ones masked (the same score up to float
   summation order; ``model_score_chunk`` in the config).
   """
   width = x.shape[0]
   if chunk == 0 or chunk >= width:
-    return ensemble.mse_score(params, x, y, jnp.arange(width) < count, min_logvar, max_logvar)
+    return model.mse(x, y, jnp.arange(width) < count)
   pad = lambda a: jnp.concatenate([a, jnp.zeros((-width % chunk,) + a.shape[1:], a.dtype)])
   x, y = pad(x), pad(y)
 
   def one_chunk(i, total):
     xc = jax.lax.dynamic_slice_in_dim(x, i * chunk, chunk)
     yc = jax.lax.dynamic_slice_in_dim(y, i * chunk, chunk)
-    mean, _ = ensemble.forward(params, xc, min_logvar, max_logvar)
+    mean, _ = model.forward(xc)
     per = jnp.mean((mean - yc) ** 2, axis=-1)                 # (E, chunk)
     w = (i * chunk + jnp.arange(chunk) < count).astype(per.dtype)
     return total + jnp.sum(per * w, axis=-1)
 
   total = jax.lax.fori_loop(0, (count + chunk - 1) // chunk, one_chunk,
-                            jnp.zeros((params[0]["w"].shape[0],), jnp.float32))
+                            jnp.zeros((model.params[0]["w"].shape[0],), jnp.float32))
   return total / jnp.maximum(count, 1).astype(jnp.float32)
 
 
-# extra_loss(params, x, rows, valid, key) -> scalar: x the normalised inputs (E, B, in) of the
-# minibatch, rows (E, B) their row indices into the data ring, valid (B,) the real (non-padding)
-# minibatch slots, key a fresh PRNG key per minibatch.
-ExtraLoss = Callable[[ensemble.Params, jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
+# extra_loss(model, x, rows, valid, key) -> scalar: model the ensemble with the parameters being
+# trained, x the normalised inputs (E, B, in) of the minibatch, rows (E, B) their row indices into
+# the data ring, valid (B,) the real (non-padding) minibatch slots, key a fresh PRNG key per minibatch.
+ExtraLoss = Callable[[ModelState, jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
 
 
 def make_minibatch_step(config, extra_loss: Optional[ExtraLoss] = None):
   """One minibatch of the fit (docs/algorithm.md §1.3): the gradient of the Gaussian NLL (plus ``extra_loss``)
   over each member's own rows, then one Adam step (:func:`make_optimizer`).
 
-  Returns ``step(params, opt_state, x, y, valid, rows, key) -> (params, opt_state, nll, extra)``:
-  ``x`` (E, B, in) normalised inputs, ``y`` (E, B, out) targets, ``valid`` (B,) the real slots,
-  ``rows`` (E, B) their indices into the data ring and ``key`` are only read by ``extra_loss``;
-  ``extra`` is 0 without it. :func:`fit` and ``benchmarks/floor.py`` both time this step.
+  Returns ``step(model, x, y, valid, rows, key) -> (model, nll, extra)``, ``model`` with its
+  ``params`` and ``opt_state`` stepped: ``x`` (E, B, in) normalised inputs, ``y`` (E, B, out)
+  targets, ``valid`` (B,) the real slots, ``rows`` (E, B) their indices into the data ring and
+  ``key`` are only read by ``extra_loss``; ``extra`` is 0 without it. :func:`fit` and
+  ``benchmarks/floor.py`` both time this step.
   """
-  lo, hi = config.model_min_logvar, config.model_max_logvar
   opt = make_optimizer(config)
 
-  if extra_loss is None:
-    loss_grad = jax.value_and_grad(ensemble.nll_loss)
+  def nll(params, model, x, y, valid):
+    return model.replace(params=params).nll(x, y, valid)
 
-    def gradient(params, x, y, valid, rows, key):
+  if extra_loss is None:
+    loss_grad = jax.value_and_grad(nll)
+
+    def gradient(model, x, y, valid, rows, key):
       del rows, key
-      nll, grads = loss_grad(params, x, y, valid, lo, hi)
-      return nll, jnp.float32(0), grads
+      loss, grads = loss_grad(model.params, model, x, y, valid)
+      return loss, jnp.float32(0), grads
   else:
-    def nll_plus_extra(params, x, y, valid, rows, key):
-      nll = ensemble.nll_loss(params, x, y, valid, lo, hi)
-      extra = extra_loss(params, x, rows, valid, key)
-      return nll + extra, (nll, extra)
+    def nll_plus_extra(params, model, x, y, valid, rows, key):
+      trained = model.replace(params=params)
+      loss = trained.nll(x, y, valid)
+      extra = extra_loss(trained, x, rows, valid, key)
+      return loss + extra, (loss, extra)
     total_grad = jax.value_and_grad(nll_plus_extra, has_aux=True)
 
-    def gradient(params, x, y, valid, rows, key):
-      (_, (nll, extra)), grads = total_grad(params, x, y, valid, rows, key)
-      return nll, extra, grads
+    def gradient(model, x, y, valid, rows, key):
+      (_, (loss, extra)), grads = total_grad(model.params, model, x, y, valid, rows, key)
+      return loss, extra, grads
 
-  def step(params, opt_state, x, y, valid, rows, key):
-    nll, extra, grads = gradient(params, x, y, valid, rows, key)
-    updates, opt_state = opt.update(grads, opt_state, params)
-    return optax.apply_updates(params, updates), opt_state, nll, extra
+  def step(model, x, y, valid, rows, key):
+    loss, extra, grads = gradient(model, x, y, valid, rows, key)
+    updates, opt_state = opt.update(grads, model.opt_state, model.params)
+    return model.replace(params=optax.apply_updates(model.params, updates), opt_state=opt_state), loss, extra
 
   return step
 
@@ -158,7 +204,6 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   metrics gain ``model_extra_loss`` (the last model epoch's mean extra term; ``model_loss`` stays
   the NLL).
   """
-  lo, hi = config.model_min_logvar, config.model_max_logvar
   storage = data.storage
   bsz = config.model_batch_size
   e = config.ensemble_size
@@ -181,7 +226,7 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
   num_batches = num_minibatches(config, n_train)
 
   def score(params):
-    return holdout_score(params, x_val, y_val, v_count, config.model_score_chunk, lo, hi)
+    return holdout_score(model.replace(params=params), x_val, y_val, v_count, config.model_score_chunk)
 
   def train_epoch(params, opt_state, key):
     positions = jnp.concatenate([random_order(key, n_train, storage), jnp.zeros((bsz,), jnp.int32)])
@@ -191,9 +236,9 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
       pos = jax.lax.dynamic_slice(positions, (i * bsz,), (bsz,))
       valid = i * bsz + jnp.arange(bsz) < n_train
       rows = boot[:, pos]                                   # (E, B): each member its own rows
-      params, opt_state, loss, extra = step(params, opt_state, xn[rows], y_all[rows], valid, rows,
-                                            jax.random.fold_in(key, i))
-      out = (params, opt_state, total + loss)
+      stepped, loss, extra = step(model.replace(params=params, opt_state=opt_state), xn[rows], y_all[rows],
+                                  valid, rows, jax.random.fold_in(key, i))
+      out = (stepped.params, stepped.opt_state, total + loss)
       return out if extra_loss is None else out + (carry[3] + extra,)
 
     init = (params, opt_state, jnp.float32(0))
@@ -236,4 +281,4 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
              "model_train_epochs": c["epoch"].astype(jnp.float32)}
   if extra_loss is not None:
     metrics["model_extra_loss"] = c["loss"][1]
-  return ModelState(params=params, opt_state=c["opt_state"], normalizer=normalizer, elites=elites), metrics
+  return model.replace(params=params, opt_state=c["opt_state"], normalizer=normalizer, elites=elites), metrics

@@ -34,7 +34,9 @@ occupancies, so the three logged terms are diagnostics, not an exact decompositi
 Every estimator takes callables (``q(obs, action)``, ``v(obs)``, ``model_value(obs, action)`` =
 E_{s''~M̂(s,a)}[V(s'')]) and a batch, and an optional per-row ``weight`` (a weighted mean; with
 weights equal to the exact occupancy of every (s, a, s') triple an estimator is the exact
-expectation). Terminal real next states (``done``) have value 0, as in the critic's target.
+expectation). Terminal real next states (``done``) have value 0, as in the critic's target. The
+values themselves (min Q, the soft value V, next-state values and their expectation over model
+draws) are :mod:`lazyrl.engine.values`, which LAMPS-MM's model loss shares.
 
 Diagnostics of deep training
 ----------------------------
@@ -48,12 +50,14 @@ At the end of every epoch :func:`pdam_metrics` estimates, from ``pdam_batch_size
 in the reward signs above.
 
 * Q(s, a) = min of the current twin critic (not the target).
-* V(s) = :func:`soft_value`: E_{a~π(s)}[min Q(s, a) − α log π(a|s)] by ``pdam_action_samples``
-  sampled actions of the current actor (SAC's soft value, the critic's own target); for the
-  deterministic policy V(s) = min Q(s, π(s)) with the policy's action itself (no exploration noise).
-* E_{s''~M̂(s,a)} V(s''): the current ensemble's elites, as the rollouts use them (a uniformly
-  chosen elite; all elites are averaged): one reparameterised draw s'' = s + μ + σ·ε per elite per
-  row, terminal s'' (the env's model termination function) worth 0; terminal real s' worth 0.
+* V(s) = :func:`lazyrl.engine.values.soft_value`: E_{a~π(s)}[min Q(s, a) − α log π(a|s)] by
+  ``pdam_action_samples`` sampled actions of the current actor (SAC's soft value, the critic's own
+  target); for the deterministic policy V(s) = min Q(s, π(s)) with the policy's action itself (no
+  exploration noise).
+* E_{s''~M̂(s,a)} V(s''): the current ensemble's elites (``ModelState.predict``), as the rollouts
+  use them (a uniformly chosen elite; all elites are averaged): one reparameterised draw
+  s'' = s + μ + σ·ε per elite per row, terminal s'' (the env's model termination function) worth 0;
+  terminal real s' worth 0.
 * ν = the exploration data; MBPO has none, so its ν batch comes from the model's training data
   (the learner's own past real data) and its "exploration" terms mean that.
 
@@ -67,8 +71,7 @@ from typing import Callable, Optional
 import jax
 import jax.numpy as jnp
 
-from lazyrl.engine import ensemble
-from lazyrl.engine import replay
+from lazyrl.engine import ensemble, model_fit, replay, values
 
 Array = jax.Array
 
@@ -84,14 +87,6 @@ def weighted_mean(x: Array, weight: Optional[Array] = None) -> Array:
   return jnp.sum(w * x) / jnp.sum(w)
 
 
-def next_value(v: Callable, next_obs: Array, done: Optional[Array] = None) -> Array:
-  """``(1 − done)·V(s')`` (terminal next states are worth 0)."""
-  value = v(next_obs)
-  if done is None:
-    return value
-  return jnp.where(jnp.asarray(done, bool), jnp.zeros_like(value), value)
-
-
 def disadvantage(q: Callable, v: Callable, obs: Array, action: Array,
                  weight: Optional[Array] = None) -> Array:
   """E_{(s,a)~ν}[Q(s, a) − V(s)] (module docstring; = the paper's E_ν[V̂_c − Q̂_c])."""
@@ -101,13 +96,13 @@ def disadvantage(q: Callable, v: Callable, obs: Array, action: Array,
 def gap_policy(v: Callable, model_value: Callable, obs: Array, action: Array, next_obs: Array,
                done: Optional[Array] = None, weight: Optional[Array] = None) -> Array:
   """E_{(s,a,s')~policy data}[V(s') − E_{s''~M̂(s,a)} V(s'')] (module docstring)."""
-  return weighted_mean(next_value(v, next_obs, done) - model_value(obs, action), weight)
+  return weighted_mean(values.next_value(v, next_obs, done) - model_value(obs, action), weight)
 
 
 def gap_exploration(v: Callable, model_value: Callable, obs: Array, action: Array, next_obs: Array,
                     done: Optional[Array] = None, weight: Optional[Array] = None) -> Array:
   """E_{(s,a,s')~ν}[E_{s''~M̂(s,a)} V(s'') − V(s')] (module docstring)."""
-  return weighted_mean(model_value(obs, action) - next_value(v, next_obs, done), weight)
+  return weighted_mean(model_value(obs, action) - values.next_value(v, next_obs, done), weight)
 
 
 def regret(disadvantage_: Array, gap_policy_: Array, gap_exploration_: Array, gamma: float) -> Array:
@@ -115,70 +110,18 @@ def regret(disadvantage_: Array, gap_policy_: Array, gap_exploration_: Array, ga
   return (disadvantage_ - gamma * (gap_policy_ + gap_exploration_)) / (1.0 - gamma)
 
 
-def policy_value(q: Callable, sample: Callable, obs: Array, key: Array, num_actions: int,
-                 alpha: Array | float = 0.0) -> Array:
-  """Soft value V(s) = E_{a~π(s)}[Q(s, a) − α·log π(a|s)], by ``num_actions`` sampled actions.
-
-  ``sample(obs, key) -> (action, log π)`` draws one action per row. For a deterministic policy
-  pass a ``sample`` that returns the policy's action itself and log π = 0 (then V = Q(s, π(s))
-  and one action suffices).
-  """
-  def one(k):
-    a, logp = sample(obs, k)
-    return q(obs, a) - alpha * logp
-
-  return jnp.mean(jax.vmap(one)(jax.random.split(key, num_actions)), axis=0)
-
-
-def gaussian_next_obs(obs: Array, mean: Array, logvar: Array, eps: Array) -> Array:
-  """Reparameterised next-observation draws of Gaussian members predicting ``[Δobs, reward]``.
-
-  ``s'' = s + μ_Δ + exp(ℓ_Δ/2)·ε``; ``mean``/``logvar`` ``(..., obs+1)`` (the reward column is
-  dropped), ``eps`` broadcastable to ``mean[..., :-1]``; differentiable in ``mean`` and ``logvar``.
-  """
-  return obs + mean[..., :-1] + jnp.exp(0.5 * logvar[..., :-1]) * eps
-
-
-def expected_value(v: Callable, next_obs: Array, termination: Optional[Callable] = None) -> Array:
-  """E_{s''}[(1 − done(s''))·V(s'')] from draws ``next_obs`` of shape ``(D, B, obs)``: ``(B,)``.
-
-  ``D`` indexes the draws (ensemble members × samples); their plain mean is the expectation under
-  the uniform mixture of the members (``random_model`` propagation picks a member uniformly).
-  """
-  d, b = next_obs.shape[:2]
-  flat = next_obs.reshape((d * b,) + next_obs.shape[2:])
-  done = None if termination is None else jax.vmap(termination)(flat)
-  return jnp.mean(next_value(v, flat, done).reshape(d, b), axis=0)
-
-
 # --- the epoch-end diagnostics of deep training (module docstring) ---
 
 
-def min_q(networks, critic_params):
-  """``q(obs, action) -> (B,)``: min of the twin critic."""
-  return lambda obs, action: networks.min_q(critic_params, obs, action)
-
-
-def soft_value(networks, actor_params, critic_params, alpha, obs, key, num_actions: int):
-  """V(s) = E_{a~π}[min Q(s, a) − α log π(a|s)] (``num_actions`` draws); deterministic: min Q(s, π(s))."""
-  q = min_q(networks, critic_params)
-  if networks.deterministic:
-    return q(obs, networks.mean_action(actor_params, obs))
-  sample = lambda o, k: networks.sample(actor_params, o, k)
-  return policy_value(q, sample, obs, key, num_actions, alpha)
-
-
-def elite_next_obs(config, model, obs, action, key):
+def elite_next_obs(model: model_fit.ModelState, obs: Array, action: Array, key: Array) -> Array:
   """One reparameterised s'' per elite per row: ``(num_elites, B, obs)``."""
-  x = model.normalizer(ensemble.inputs(obs, action))
-  mean, logvar = ensemble.forward(ensemble.take_members(model.params, model.elites), x,
-                                  config.model_min_logvar, config.model_max_logvar)
+  mean, logvar = model.predict(obs, action)
   eps = jax.random.normal(key, mean[..., :-1].shape, mean.dtype)
-  return gaussian_next_obs(obs, mean, logvar, eps)
+  return ensemble.draw_next_obs(obs, mean, logvar, eps)
 
 
-def pdam_metrics(config, networks, termination, sac_state, model, nu, model_data: replay.Ring,
-                 real_data: replay.Ring, key: jax.Array) -> dict[str, jax.Array]:
+def pdam_metrics(config, networks, termination, sac_state, model: model_fit.ModelState, nu,
+                 model_data: replay.Ring, real_data: replay.Ring, key: jax.Array) -> dict[str, jax.Array]:
   """The three PDAM terms of the current critic, actor and ensemble (module docstring).
 
   ``nu``: the exploration arrays (may be empty, then ``model_data`` — the model's training data —
@@ -193,14 +136,14 @@ def pdam_metrics(config, networks, termination, sac_state, model, nu, model_data
   p = replay.sample(real_data, k_pol, n)
 
   def v(k):  # V with its own action-noise key
-    return lambda obs: soft_value(networks, sac_state.actor_params, sac_state.critic_params,
-                                  sac_state.alpha, obs, k, config.pdam_action_samples)
+    return lambda obs: values.soft_value(networks, sac_state.actor_params, sac_state.critic_params,
+                                         sac_state.alpha, obs, k, config.pdam_action_samples)
 
   def model_value(k_draw, k_v):
-    return lambda obs, action: expected_value(
-        v(k_v), elite_next_obs(config, model, obs, action, k_draw), termination)
+    return lambda obs, action: values.expected_value(
+        v(k_v), elite_next_obs(model, obs, action, k_draw), termination)
 
-  q = min_q(networks, sac_state.critic_params)
+  q = values.min_q(networks, sac_state.critic_params)
   return {
       "pdam_disadvantage": disadvantage(q, v(k_q), b["obs"], b["action"]),
       "pdam_gap_policy": gap_policy(v(k_pv), model_value(k_pd, k_pm), p["obs"], p["action"],

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from lazyrl.config import rollout_length_at
-from lazyrl.engine import ensemble, replay
+from lazyrl.engine import replay
 from lazyrl.engine.model_fit import ModelState
 
 
@@ -17,10 +17,11 @@ def rollout_length(config, epoch: jax.Array) -> jax.Array:
   return rollout_length_at(config.rollout_schedule, epoch, jnp)
 
 
-def branched_rollout(config, model: ModelState, policy_sample: Callable, termination: Callable,
+def branched_rollout(model: ModelState, policy_sample: Callable, termination: Callable,
                      start_obs: jax.Array, length: jax.Array, buffer: replay.Ring, key: jax.Array,
                      with_finite: bool = False):
-  """Rolls ``start_obs`` forward ``length`` steps in the model and stores every transition.
+  """Rolls ``start_obs`` forward ``length`` steps in the model (:meth:`ModelState.sample`) and
+  stores every transition.
 
   ``policy_sample(obs, key) -> (action, log π)`` acts stochastically. The step on which a rollout
   first terminates is still stored (with ``done``); later steps of that rollout are not. Returns
@@ -32,8 +33,7 @@ def branched_rollout(config, model: ModelState, policy_sample: Callable, termina
     obs, terminated, buf, key, ok = carry
     key, k_act, k_model = jax.random.split(key, 3)
     action, _ = policy_sample(obs, k_act)
-    next_obs, reward = ensemble.sample_next(model.params, model.normalizer, model.elites, obs, action,
-                                            k_model, config.model_min_logvar, config.model_max_logvar)
+    next_obs, reward = model.sample(obs, action, k_model)
     done = jax.vmap(termination)(next_obs)
     buf = replay.add_batch(buf, dict(obs=obs, action=action, reward=reward, next_obs=next_obs,
                                      done=done), mask=~terminated)
