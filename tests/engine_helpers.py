@@ -1,6 +1,8 @@
 """Tiny configs, synthetic exploration data and cached compiled programs shared by the tests."""
 from __future__ import annotations
 
+import collections
+import contextlib
 import csv
 import functools
 import json
@@ -58,6 +60,29 @@ def memory_maps() -> int:
 
 single_init = jax.jit(lazyrl.init, static_argnums=0)
 single_step = jax.jit(lazyrl.lamps_step, static_argnums=0)
+
+# jax.monitoring's event of one jit trace (a top-level ``jax.jit`` tracing its function), recorded
+# with the function's name whether the program is then compiled or found in a cache.
+JIT_TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
+
+
+@contextlib.contextmanager
+def counting_traces():
+  """Counts the jit traces made inside the block by function name (a ``collections.Counter``):
+  a jitted ``lazyrl.lamps_step`` counts as ``"lamps_step"``, ``lamps_step_seeds`` as
+  ``"lamps_step_seeds"``; jits nested in a traced function do not count."""
+  counts = collections.Counter()
+
+  def listen(event, duration, **kwargs):
+    del duration
+    if event == JIT_TRACE_EVENT:
+      counts[kwargs.get("fun_name")] += 1
+
+  jax.monitoring.register_event_duration_secs_listener(listen)
+  try:
+    yield counts
+  finally:
+    jax.monitoring.unregister_event_duration_listener(listen)
 
 
 def assert_epoch_traces(env: str, algo: str = "lamps", **overrides) -> dict:

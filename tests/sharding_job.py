@@ -31,9 +31,8 @@ jax.config.update("jax_log_compiles", True)  # counted below: one compilation pe
 import lazyrl  # noqa: E402
 from lazyrl.run import checkpoint, runner, sharding  # noqa: E402
 from lazyrl.run import metrics_log as runlog  # noqa: E402
-from lazyrl.engine import mbrl  # noqa: E402
 
-from engine_helpers import TINY, random_arrays  # noqa: E402
+from engine_helpers import TINY, counting_traces, random_arrays  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("train_script", os.path.join(HERE, "..", "scripts", "train.py"))
 train_script = importlib.util.module_from_spec(_spec)
@@ -92,18 +91,18 @@ def main(work: str) -> dict:
   config = lazyrl.make_config("pointmaze", "lamps", **OVERRIDES)
   exploration = lazyrl.load_exploration(ex_file, env="pointmaze")
   mesh = sharding.seed_mesh(4, 4)
-  traces = mbrl.TRACE_COUNT["lamps_step"]
-  states = sharding.shard_seeds(runner.init_seeds(config, sharding.shard_seeds(runner.seed_keys(range(4)), mesh),
-                                                  exploration), mesh)
-  text = sharding.epoch_on_mesh.lower(config, mesh, sharding.abstract_on(states, mesh)).compile().as_text()
-  out["collectives"] = [c for c in COLLECTIVES if c in text]
-  states, metrics = sharding.epoch_on_mesh(config, mesh, states)
+  with counting_traces() as traces:  # of the epoch's jits: the 4-device one and the one-device one
+    states = sharding.shard_seeds(runner.init_seeds(config, sharding.shard_seeds(runner.seed_keys(range(4)), mesh),
+                                                    exploration), mesh)
+    text = sharding.epoch_on_mesh.lower(config, mesh, sharding.abstract_on(states, mesh)).compile().as_text()
+    out["collectives"] = [c for c in COLLECTIVES if c in text]
+    states, metrics = sharding.epoch_on_mesh(config, mesh, states)
   out["metrics_shapes"] = sorted({np.shape(v) for v in jax.device_get(metrics).values()})
   out["eval_return"] = np.asarray(metrics["eval_return"]).tolist()
   big = [x for x in jax.tree.leaves(states) if x.size > 0]
   out["leaf_devices"] = sorted({len(x.sharding.device_set) for x in big})
   out["leaf_shard_rows"] = sorted({s.data.shape[0] for x in big for s in x.addressable_shards})
-  out["new_traces"] = mbrl.TRACE_COUNT["lamps_step"] - traces
+  out["new_traces"] = traces[sharding.epoch_on_mesh.__name__] + traces[out["epoch_name"]]
   out["compiles_after"] = dict(counter.counts)
 
   # A checkpoint written on 4 devices restores onto a 2-device mesh and onto one device, bitwise.

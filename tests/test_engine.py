@@ -6,9 +6,9 @@ import pytest
 
 import lazyrl
 from lazyrl.run import runner
-from lazyrl.engine import mbrl, pdam
+from lazyrl.engine import pdam
 
-from engine_helpers import exploration, single_init, single_step, tiny_config
+from engine_helpers import counting_traces, exploration, single_init, single_step, tiny_config
 
 SEEDS = [0, 1, 2]
 
@@ -77,11 +77,11 @@ def test_metrics_and_counts(lamps_cfg):
 def test_epoch_is_traced_once():
   ex = exploration("pointmaze")
   cfg = tiny_config("pointmaze", "lamps", sac_tau=0.01)  # a config no other test compiles
-  before = mbrl.TRACE_COUNT["lamps_step"]
   state = single_init(cfg, jax.random.key(0), ex)
-  for _ in range(4):  # the rollout length and SAC buffer capacity change across these epochs
-    state, m = single_step(cfg, state)
-  assert mbrl.TRACE_COUNT["lamps_step"] - before == 1
+  with counting_traces() as traces:
+    for _ in range(4):  # the rollout length and SAC buffer capacity change across these epochs
+      state, m = single_step(cfg, state)
+  assert traces["lamps_step"] == 1, traces
   assert float(m["rollout_length"]) == 3.0
 
 

@@ -12,11 +12,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from lazyrl.engine.networks import Networks
-from lazyrl.engine import mbrl, mm, pdam
+from lazyrl.engine import mm, pdam
 from lazyrl.engine import replay
 from lazyrl.engine import ensemble, model_fit
 
-from engine_helpers import exploration, single_init, single_step, tiny_config
+from engine_helpers import counting_traces, exploration, single_init, single_step, tiny_config
 
 ENV = "pointmaze"  # the cheapest physics to compile; the Gaussian-policy path is covered below
 
@@ -63,20 +63,20 @@ def test_mm_weight_zero_is_lamps_and_diagnostics_change_nothing():
 def test_lamps_mm_epochs_ring_and_one_trace():
   """Two epochs (the rollout length and SAC buffer capacity change between them): one trace."""
   cfg = tiny_config(ENV, "lamps-mm", mm_num_values=2, pdam_action_samples=2)
-  before = mbrl.TRACE_COUNT["lamps_step"]
   state = single_init(cfg, jax.random.key(3), exploration(ENV))  # the seed of _run
   assert not bool(state.mm_values.filled.any())
   filled, extra = [], []
-  for _ in range(2):
-    state, m = single_step(cfg, state)
-    m = jax.device_get(m)
-    if not filled:
-      first = {k: np.asarray(v) for k, v in m.items()}
-    assert all(np.isfinite(float(v)) for v in m.values()), m
-    assert set(pdam.METRICS) <= set(m)
-    filled.append(np.asarray(state.mm_values.filled).tolist())
-    extra.append(float(m["model_extra_loss"]))
-  assert mbrl.TRACE_COUNT["lamps_step"] - before == 1
+  with counting_traces() as traces:
+    for _ in range(2):
+      state, m = single_step(cfg, state)
+      m = jax.device_get(m)
+      if not filled:
+        first = {k: np.asarray(v) for k, v in m.items()}
+      assert all(np.isfinite(float(v)) for v in m.values()), m
+      assert set(pdam.METRICS) <= set(m)
+      filled.append(np.asarray(state.mm_values.filled).tolist())
+      extra.append(float(m["model_extra_loss"]))
+  assert traces["lamps_step"] == 1, traces
   assert filled == [[True, False], [True, True]]
   assert extra[0] == 0.0 and extra[1] > 0  # masked until the first epoch end
   # so epoch 0 of lamps-mm (any mm_weight) is LAMPS's epoch 0, bitwise in this small config (in

@@ -24,10 +24,13 @@ import orbax.checkpoint as ocp
 import pytest
 
 import lazyrl
+from flax import struct
+
 from lazyrl.run import checkpoint, runner
-from lazyrl.engine import numerics
+from lazyrl.engine import faults, numerics
 from lazyrl.engine import replay
-from lazyrl.engine import model_fit, rollouts
+from lazyrl.engine import mbrl, model_fit, rollouts, sac
+from lazyrl.util.jax_utils import all_finite
 
 from engine_helpers import TINY, csv_cells, exploration_file, random_arrays, run_main, set_args, tiny_config
 
@@ -286,37 +289,82 @@ def test_rollout_flags_nonfinite_predictions():
   assert not np.all(np.isfinite(np.asarray(stored.data["next_obs"])))
 
 
-def test_check_records_faults_the_first_found_and_the_injected():
-  """``numerics.check``: bool leaves are flags, float leaves must be finite; the first call that
-  finds a fault keeps its quantities in bits 8+; the testing aid's NaN lands at its epoch only."""
-  from flax import struct  # pylint: disable=import-outside-toplevel
+@struct.dataclass
+class _Faults:
+  faults: jax.Array
+  finite: jax.Array
 
-  @struct.dataclass
-  class State:
-    epoch: jax.Array
-    faults: jax.Array
-    finite: jax.Array
 
-  s = State(epoch=jnp.int32(0), faults=jnp.int32(0), finite=jnp.bool_(True))
+def test_check_records_faults_and_the_first_found():
+  """``numerics.check`` only reads: bool leaves are flags, float leaves must be finite; it returns
+  the faults and the finite flag, and the first call that finds a fault keeps its quantities in
+  bits 8+; without ``check_finite`` nothing is recorded."""
+  clean = _Faults(faults=jnp.int32(0), finite=jnp.bool_(True))
   cfg = tiny_config("pointmaze", "lamps")
-  s, q = numerics.check(cfg, s, model_loss={"loss": jnp.float32(1.0)}, model_predictions=jnp.bool_(False))
-  assert numerics.fault_names(s.faults) == ["model_predictions"] and not bool(s.finite)
-  assert float(q["model_loss"]["loss"]) == 1.0
-  s, _ = numerics.check(cfg, s, sac_loss=jnp.array([0.0, jnp.inf]), eval_return=jnp.float32(2.0))
-  assert numerics.fault_names(s.faults) == ["model_predictions", "sac_loss"]
-  assert numerics.fault_names(s.faults, first=True) == ["model_predictions"]
-
-  inject = tiny_config("pointmaze", "lamps", inject_nonfinite_epoch=1, inject_nonfinite_quantity="eval_return")
-  clean = State(epoch=jnp.int32(0), faults=jnp.int32(0), finite=jnp.bool_(True))
-  s, q = numerics.check(inject, clean, eval_return=jnp.float32(2.0), actor_params={"w": jnp.ones(2)})
-  assert int(s.faults) == 0 and float(q["eval_return"]) == 2.0  # not the injected epoch
-  s, q = numerics.check(inject, clean.replace(epoch=jnp.int32(1)), eval_return=jnp.float32(2.0),
-                        actor_params={"w": jnp.ones(2)})
-  assert np.isnan(float(q["eval_return"])) and np.all(np.asarray(q["actor_params"]["w"]) == 1.0)
-  assert numerics.fault_names(s.faults, first=True) == ["eval_return"]
+  mask, finite = numerics.check(cfg, clean, model_loss={"loss": jnp.float32(1.0)},
+                                model_predictions=jnp.bool_(False))
+  assert numerics.fault_names(mask) == ["model_predictions"] and not bool(finite)
+  mask, finite = numerics.check(cfg, _Faults(faults=mask, finite=finite), sac_loss=jnp.array([0.0, jnp.inf]),
+                                eval_return=jnp.float32(2.0))
+  assert numerics.fault_names(mask) == ["model_predictions", "sac_loss"] and not bool(finite)
+  assert numerics.fault_names(mask, first=True) == ["model_predictions"]
+  mask, finite = numerics.check(cfg, clean, eval_return=jnp.float32(2.0), actor_params={"w": jnp.ones(2)})
+  assert int(mask) == 0 and bool(finite)
   off = tiny_config("pointmaze", "lamps", check_finite=False)
-  s, _ = numerics.check(off, clean, sac_loss=jnp.float32(jnp.nan))
-  assert int(s.faults) == 0 and bool(s.finite)
+  mask, finite = numerics.check(off, clean, sac_loss=jnp.float32(jnp.nan))
+  assert int(mask) == 0 and bool(finite)
+
+
+@struct.dataclass
+class _SAC:
+  actor_params: dict
+  critic_params: dict
+  target_critic_params: dict
+
+
+@struct.dataclass
+class _Epoch:
+  epoch: jax.Array
+  sac: _SAC
+
+
+def test_fault_injection_wraps_the_piece_that_makes_the_quantity():
+  """``faults.wrap``: off, the epoch's pieces are returned as they are; on, each quantity comes out
+  of its piece NaN at the injected epoch only, and nothing else does; ``inject_nonfinite_seed``
+  picks one index of the seed axis (a lone epoch is index 0)."""
+  base = tiny_config("pointmaze", "lamps")
+  model = model_fit.init_model(base, jax.random.key(0), 3, 1)
+  ones = {"w": jnp.ones(2)}
+  metrics = {k: jnp.float32(1.0) for k in sac.UPDATE_METRICS} | {"eval_return": jnp.float32(2.0),
+                                                                  "model_fits": jnp.float32(3.0)}
+  pieces = mbrl.Components(
+      spec=None, env=None, networks=None, update=None, advantage=False,
+      fit=lambda state, key: (model, {"model_loss": jnp.float32(1.0), "model_train_epochs": jnp.float32(2.0)}),
+      rollout=lambda state, model, start, key: start,  # what the rollouts would start from
+      train=lambda state, progress_every: (state, metrics))
+  assert faults.wrap(base, pieces) is pieces
+  clean_sac = _SAC(actor_params=ones, critic_params=ones, target_critic_params=ones)
+  for quantity in lazyrl.config.NONFINITE_QUANTITIES:
+    cfg = tiny_config("pointmaze", "lamps", inject_nonfinite_epoch=1, inject_nonfinite_quantity=quantity)
+    wrapped = faults.wrap(cfg, pieces)
+    for epoch in (0, 1):
+      state = _Epoch(epoch=jnp.int32(epoch), sac=clean_sac)
+      fitted, fit_metrics = wrapped.fit(state, None)
+      start = wrapped.rollout(state, fitted, jnp.ones(3), None)
+      after, m = wrapped.train(state, 0)
+      made = {"model_loss": fit_metrics, "model_params": fitted.params, "model_predictions": start,
+              "sac_loss": {k: m[k] for k in sac.UPDATE_METRICS}, "actor_params": after.sac.actor_params,
+              "critic_params": (after.sac.critic_params, after.sac.target_critic_params),
+              "eval_return": m["eval_return"]}
+      nan = {q: not bool(all_finite(tree)) for q, tree in made.items()}
+      assert nan == {q: epoch == 1 and q == quantity for q in made}, (quantity, epoch, nan)
+      assert float(m["model_fits"]) == 3.0 and np.array_equal(np.asarray(fitted.elites), np.asarray(model.elites))
+  one = tiny_config("pointmaze", "lamps", inject_nonfinite_epoch=1, inject_nonfinite_quantity="eval_return",
+                    inject_nonfinite_seed=1)
+  seeds = jax.vmap(lambda e: faults.inject(one, _Epoch(epoch=e, sac=clean_sac), jnp.float32(2.0)),
+                   axis_name=faults.SEED_AXIS)(jnp.ones(3, jnp.int32))
+  assert np.isnan(np.asarray(seeds)).tolist() == [False, True, False]
+  assert float(faults.inject(one, _Epoch(epoch=jnp.int32(1), sac=clean_sac), jnp.float32(2.0))) == 2.0
 
 
 def test_fault_message_names_seed_epoch_and_quantities():

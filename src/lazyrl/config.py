@@ -135,8 +135,8 @@ class Config:
   check_finite: bool = True             # flag NaN/inf in losses, parameters and predictions
   # Testing aid (never set in real runs): at epoch ``inject_nonfinite_epoch`` (0-based; -1 = off),
   # lamps_step makes ``inject_nonfinite_quantity`` (one of NONFINITE_QUANTITIES) NaN, in the seed at
-  # index ``inject_nonfinite_seed`` of the vmapped batch (-1: every seed)
-  # (lazyrl.engine.numerics.inject).
+  # index ``inject_nonfinite_seed`` of the vmapped batch (-1: every seed) (lazyrl.engine.faults
+  # wraps the epoch's pieces; off, it adds nothing to the compiled epoch).
   inject_nonfinite_epoch: int = -1
   inject_nonfinite_quantity: str = "model_loss"
   inject_nonfinite_seed: int = -1

@@ -23,6 +23,12 @@ loop over steps or updates: the epoch is one ``lax.scan``; fits and update block
 :func:`lazyrl.util.jax_utils.maybe`. NaN / inf are watched with :func:`lazyrl.engine.numerics.check`
 after each fit and at the epoch's end.
 
+The epoch calls the fit, the rollouts and its own body through :class:`Components` (``fit``,
+``rollout``, ``train``); the testing aid that makes a quantity NaN (:mod:`lazyrl.engine.faults`)
+wraps those pieces when a config turns it on, and this module holds nothing of it. The ensemble
+travels as one :class:`lazyrl.engine.model_fit.ModelState` (parameters, normalizer, elites,
+log-variance bounds) that the fit, the rollouts, PDAM and LAMPS-MM all predict with.
+
 Beyond the paper: every epoch ends with the PDAM diagnostics (``pdam_*`` metrics, paper Lemma
 4.1; :mod:`lazyrl.engine.pdam`, switch ``pdam_diagnostics``), and ``lamps-mm``
 (experimental) is LAMPS with the value-moment model loss of :mod:`lazyrl.engine.mm`.
@@ -37,7 +43,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lazyrl.datasets.format import Exploration
-from lazyrl.engine import mm, model_fit, numerics, pdam, progress, replay, rollouts, sac
+from lazyrl.engine import faults, mm, model_fit, numerics, pdam, progress, replay, rollouts, sac
 from lazyrl.engine.networks import Networks
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
@@ -45,12 +51,10 @@ from lazyrl.util.jax_utils import at_config_precision, maybe, strong, tree_where
 
 Metrics = dict[str, jax.Array]
 
+# The SAC update metrics averaged over an epoch's updates (with the final α: sac.UPDATE_METRICS).
 SAC_METRICS = ("critic_loss", "actor_loss", "alpha_loss", "entropy", "batch_reward")
 MODEL_METRICS = ("model_loss", "model_val_score", "model_best_val_score", "model_train_epochs")
 MODEL_WORK = ("model_fits", "model_epochs", "model_minibatches")
-
-# Incremented each time lamps_step is traced (tests check one trace per config).
-TRACE_COUNT = {"lamps_step": 0}
 
 
 @struct.dataclass
@@ -83,11 +87,17 @@ class Components(NamedTuple):
   networks: Networks         # SAC's actor and critic
   update: Callable           # one SAC update, ``sac.make_update``
   advantage: bool            # the update's actor loss is LAMPS's disadvantage loss
+  # The epoch's pieces, as lamps_step calls them (lazyrl.engine.faults may wrap them):
+  fit: Callable              # (state, key) -> (model, fit metrics): :func:`_fit`
+  rollout: Callable          # (state, model, start, key) -> (rollout buffer, finite): :func:`_rollout`
+  train: Callable            # (state, progress_every) -> (state, metrics): :func:`_train`
 
 
 @functools.lru_cache(maxsize=None)
 def components(config) -> Components:
-  """Env, networks and update function of a config (built once per config)."""
+  """Env, networks, update function and the epoch's pieces of a config (built once per config);
+  the pieces as :func:`lazyrl.engine.faults.wrap` leaves them (unchanged unless the config injects
+  a fault)."""
   spec = registry.get_env_spec(config.env)
   with jax.ensure_compile_time_eval():  # the env's arrays are constants, even when first built in a trace
     env = registry.make_env(config.env, config.backend, config.mjx_solver)
@@ -95,7 +105,10 @@ def components(config) -> Components:
                       config.deterministic_policy, action_scale=spec.action_scale)
   advantage = config.is_lamps and config.policy_exp_ratio <= 1.0
   update = sac.make_update(config, networks, advantage=advantage)
-  return Components(spec=spec, env=env, networks=networks, update=update, advantage=advantage)
+  return faults.wrap(config, Components(
+      spec=spec, env=env, networks=networks, update=update, advantage=advantage,
+      fit=functools.partial(_fit, config), rollout=functools.partial(_rollout, config),
+      train=functools.partial(_train, config)))
 
 
 # ---- the real environment -----------------------------------------------------------------------
@@ -242,28 +255,41 @@ def _rollout_starts(config, state: TrainingState, k_coin: jax.Array, k_start: ja
   return start
 
 
-def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
-  """Step 4: fit the ensemble on D, then branched rollouts into the rollout buffer."""
-  c = components(config)
-  key, k_fit, k_coin, k_start, k_nu, k_roll = jax.random.split(state.key, 6)
+def _fit(config, state: TrainingState, key: jax.Array) -> tuple[model_fit.ModelState, Metrics]:
+  """Step 4's fit: the ensemble fitted on D (LAMPS-MM: with the value-moment loss over the ring of past
+  value functions) and the fit's metrics."""
   extra = None
-  if config.uses_mm_loss:  # LAMPS-MM: value-moment loss over the ring of past value functions
+  if config.uses_mm_loss:
+    c = components(config)
     extra = mm.make_value_moment_loss(config, c.networks, c.spec.termination, state.mm_values,
-                                      state.model_data, jax.random.fold_in(k_fit, 1))  # the fit's own stream is k_fit's
-  model, fit_metrics = model_fit.fit(config, state.model, state.model_data, k_fit, extra_loss=extra)
-  start = _rollout_starts(config, state, k_coin, k_start, k_nu)
-  # The testing aid's NaN model or start states (numerics.inject; identity by default) reach the
-  # rollouts as real ones would: NaN inputs, NaN predictions.
-  model = model.replace(params=numerics.inject(config, state, "model_params", model.params))
-  start = numerics.inject(config, state, "model_predictions", start)
+                                      state.model_data, jax.random.fold_in(key, 1))  # the fit's own stream is key's
+  return model_fit.fit(config, state.model, state.model_data, key, extra_loss=extra)
+
+
+def _rollout(config, state: TrainingState, model: model_fit.ModelState, start: jax.Array,
+             key: jax.Array) -> tuple[replay.Ring, jax.Array]:
+  """Step 4's rollouts: branched rollouts of ``model`` from ``start`` into the rollout buffer. Returns the
+  buffer and whether every stored prediction is finite (True without ``check_finite``)."""
+  c = components(config)
   sample = functools.partial(c.networks.sample, state.sac.actor_params)
   out = rollouts.branched_rollout(model, sample, c.spec.termination, start,
-                                  rollouts.rollout_length(config, state.epoch), state.rollouts, k_roll,
+                                  rollouts.rollout_length(config, state.epoch), state.rollouts, key,
                                   with_finite=config.check_finite)
-  rollout_data, predictions_ok = out if config.check_finite else (out, jnp.bool_(True))
-  state, checked = numerics.check(config, state, model_loss=fit_metrics, model_params=model.params,
-                                  model_predictions=predictions_ok)
-  return state.replace(key=key, model=model, rollouts=rollout_data, model_metrics=checked["model_loss"])
+  return out if config.check_finite else (out, jnp.bool_(True))
+
+
+def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
+  """Step 4: fit the ensemble on D, then branched rollouts into the rollout buffer; the fit's
+  metrics, parameters and the rollouts' predictions are checked for NaN / inf."""
+  c = components(config)
+  key, k_fit, k_coin, k_start, k_nu, k_roll = jax.random.split(state.key, 6)
+  model, fit_metrics = c.fit(state, k_fit)
+  start = _rollout_starts(config, state, k_coin, k_start, k_nu)
+  rollout_data, predictions_ok = c.rollout(state, model, start, k_roll)
+  fault_mask, finite = numerics.check(config, state, model_loss=fit_metrics, model_params=model.params,
+                                      model_predictions=predictions_ok)
+  return state.replace(key=key, model=model, rollouts=rollout_data, model_metrics=fit_metrics,
+                       faults=fault_mask, finite=finite)
 
 
 def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Transition, replay.Transition, jax.Array]:
@@ -334,27 +360,10 @@ def _count_model_work(config, work: Metrics, fitted: jax.Array, state: TrainingS
           "model_minibatches": work["model_minibatches"] + epochs * batches}
 
 
-@at_config_precision
-def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[TrainingState, Metrics]:
-  """Exactly one training epoch (docs/algorithm.md §1.5 loop body), then evaluation: the epoch of every
-  algorithm (``lamps``, ``lamps-mm``, ``mbpo``, ``mbpo-sysid``, ``mbpo-sysid-2x``; the module
-  docstring says how they differ).
-
-  Pure and jittable with ``config`` static; vmappable over ``state``. ``metrics`` holds scalars:
-  ``eval_return`` (and ``success_rate`` where the env reports it), ``env_steps`` (as the paper's
-  code logs it: x2 for MBPO-SysID), the last model fit's ``model_*``, the epoch's mean SAC
-  ``critic_loss``, ``actor_loss``, ``alpha_loss``, ``entropy``, ``batch_reward``, the final
-  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` (rows of model rollouts),
-  the epoch's model work ``model_fits``, ``model_epochs``, ``model_minibatches``, and
-  ``nonfinite`` (0, or the bitmask of the ``NONFINITE_QUANTITIES`` that held NaN / inf, and
-  shifted by 8 those found first; :func:`lazyrl.engine.numerics.fault_names`); with
-  ``pdam_diagnostics`` the ``pdam_*`` terms (:mod:`lazyrl.engine.pdam`), for LAMPS-MM
-  ``model_extra_loss`` (the weighted value-moment loss of the last fit).
-
-  ``progress_every`` (static; 0: off) reports the real steps done to the host every that many
-  steps (:mod:`lazyrl.engine.progress`), for progress bars; it changes no number.
-  """
-  TRACE_COUNT["lamps_step"] += 1
+def _train(config, state: TrainingState, progress_every: int) -> tuple[TrainingState, Metrics]:
+  """The epoch up to its end check: ``epoch_length`` real steps with their fits, rollouts and SAC
+  updates, the PDAM diagnostics, LAMPS-MM's ring push, the evaluation, and every metric of
+  :func:`lamps_step` but ``nonfinite``. The state's epoch counter is not yet advanced."""
   c = components(config)
   state = _begin_epoch(config, state)
 
@@ -389,28 +398,50 @@ def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[T
   evaluation = evaluate(config, state, k_eval, config.num_eval_episodes)
 
   count = jnp.maximum(acc["updates"], 1).astype(jnp.float32)
-  sac_state = state.sac
-  state, checked = numerics.check(
-      config, state, sac_loss={k: acc[k] / count for k in SAC_METRICS} | {"alpha": acc["alpha"]},
-      actor_params=sac_state.actor_params,
-      critic_params=(sac_state.critic_params, sac_state.target_critic_params),
-      eval_return=evaluation["eval_return"])
-  critic_params, target_critic_params = checked["critic_params"]
-  state = state.replace(sac=sac_state.replace(
-      actor_params=checked["actor_params"], critic_params=critic_params,
-      target_critic_params=target_critic_params))
-
-  metrics = dict(checked["sac_loss"], **state.model_metrics, **diagnostics, **work,
-                 eval_return=checked["eval_return"],
+  metrics = dict({k: acc[k] / count for k in SAC_METRICS}, alpha=acc["alpha"], **state.model_metrics,
+                 **diagnostics, **work, eval_return=evaluation["eval_return"],
                  env_steps=(state.env_steps * config.env_steps_multiplier).astype(jnp.float32),
                  epoch=state.epoch.astype(jnp.float32),
                  sac_updates=acc["updates"].astype(jnp.float32),
                  rollout_length=rollouts.rollout_length(config, state.epoch).astype(jnp.float32),
-                 sac_buffer_size=state.rollouts.size.astype(jnp.float32),
-                 nonfinite=state.faults.astype(jnp.float32))
+                 sac_buffer_size=state.rollouts.size.astype(jnp.float32))
   if c.spec.reports_success:
     metrics["success_rate"] = evaluation["success_rate"]
-  return state.replace(key=key, epoch=state.epoch + 1), metrics
+  return state.replace(key=key), metrics
+
+
+@at_config_precision
+def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[TrainingState, Metrics]:
+  """Exactly one training epoch (docs/algorithm.md §1.5 loop body), then evaluation: the epoch of every
+  algorithm (``lamps``, ``lamps-mm``, ``mbpo``, ``mbpo-sysid``, ``mbpo-sysid-2x``; the module
+  docstring says how they differ).
+
+  Pure and jittable with ``config`` static; vmappable over ``state``. ``metrics`` holds scalars:
+  ``eval_return`` (and ``success_rate`` where the env reports it), ``env_steps`` (as the paper's
+  code logs it: x2 for MBPO-SysID), the last model fit's ``model_*``, the epoch's mean SAC
+  ``critic_loss``, ``actor_loss``, ``alpha_loss``, ``entropy``, ``batch_reward``, the final
+  ``alpha``, ``rollout_length``, ``sac_updates``, ``sac_buffer_size`` (rows of model rollouts),
+  the epoch's model work ``model_fits``, ``model_epochs``, ``model_minibatches``, and
+  ``nonfinite`` (0, or the bitmask of the ``NONFINITE_QUANTITIES`` that held NaN / inf, and
+  shifted by 8 those found first; :func:`lazyrl.engine.numerics.fault_names`); with
+  ``pdam_diagnostics`` the ``pdam_*`` terms (:mod:`lazyrl.engine.pdam`), for LAMPS-MM
+  ``model_extra_loss`` (the weighted value-moment loss of the last fit).
+
+  The epoch is :func:`_train` (through ``components(config).train``), then its end check of the
+  SAC metrics, the actor, the critics and the evaluation (:func:`lazyrl.engine.numerics.check`).
+
+  ``progress_every`` (static; 0: off) reports the real steps done to the host every that many
+  steps (:mod:`lazyrl.engine.progress`), for progress bars; it changes no number.
+  """
+  state, metrics = components(config).train(state, progress_every)
+  sac_state = state.sac
+  fault_mask, finite = numerics.check(
+      config, state, sac_loss={k: metrics[k] for k in sac.UPDATE_METRICS},
+      actor_params=sac_state.actor_params,
+      critic_params=(sac_state.critic_params, sac_state.target_critic_params),
+      eval_return=metrics["eval_return"])
+  metrics["nonfinite"] = fault_mask.astype(jnp.float32)
+  return state.replace(epoch=state.epoch + 1, faults=fault_mask, finite=finite), metrics
 
 
 def lamps_step_seeds(config, states: TrainingState, progress_every: int = 0) -> tuple[TrainingState, Metrics]:
@@ -425,7 +456,7 @@ def lamps_step_seeds(config, states: TrainingState, progress_every: int = 0) -> 
   a ``while`` that selects between the new and the old carry on every trip: the rollout buffer on
   every rollout step, the ensemble's parameters and Adam moments on every minibatch.) Same numbers
   as the plain vmap; the states' layout is unchanged. The seed axis is named
-  ``numerics.SEED_AXIS`` (the testing aid's ``inject_nonfinite_seed`` reads it).
+  ``faults.SEED_AXIS`` (the testing aid's ``inject_nonfinite_seed`` reads it).
   ``progress_every``: see :func:`lamps_step`.
   """
   def clock(ring: replay.Ring) -> dict[str, jax.Array]:
@@ -436,7 +467,7 @@ def lamps_step_seeds(config, states: TrainingState, progress_every: int = 0) -> 
                           real_data=state.real_data.replace(**real_clock))
     return lamps_step(config, state, progress_every)
 
-  return jax.vmap(one, in_axes=(0, None, None, None), axis_name=numerics.SEED_AXIS)(
+  return jax.vmap(one, in_axes=(0, None, None, None), axis_name=faults.SEED_AXIS)(
       states, states.epoch[0], clock(states.model_data), clock(states.real_data))
 
 

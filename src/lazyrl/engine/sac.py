@@ -18,6 +18,9 @@ from flax import struct
 from lazyrl.engine import disadvantage
 from lazyrl.engine.networks import Networks
 
+# The metrics of one update (make_update's ``metrics``).
+UPDATE_METRICS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "batch_reward")
+
 
 @struct.dataclass
 class SACState:
@@ -88,7 +91,9 @@ def polyak(target, params, tau):
 
 
 def make_update(config, networks: Networks, advantage: bool) -> Callable:
-  """Returns ``update(sac_state, model_batch, actor_batch, key) -> (sac_state, metrics)``.
+  """Returns ``update(sac_state, model_batch, actor_batch, key) -> (sac_state, metrics)``, the
+  metrics of :data:`UPDATE_METRICS` (losses, α after the step, the policy's entropy, the batch's mean
+  reward).
 
   ``advantage=True`` uses the LAMPS disadvantage actor loss on ``actor_batch`` (its states and
   stored actions); otherwise the standard SAC actor loss on ``model_batch``'s states.
