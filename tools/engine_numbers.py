@@ -9,6 +9,9 @@ pointmaze}, 2 seeds: every leaf of the state after init and after 2 epochs of th
 (mbrl.lamps_step_seeds, as runner.epoch_seeds runs it) and both epochs' metrics, on the CPU with
 the test suite's XLA flags. Run from the repository root; one file per config in DIR."""
 import os, sys
+if len(sys.argv) < 3 or sys.argv[1] not in ("save", "compare"):
+  print("engine_numbers.py: error: usage: engine_numbers.py save|compare DIR [ENV-ALGO...]", file=sys.stderr)
+  sys.exit(2)
 sys.path.insert(0, os.path.join(os.getcwd(), "tests"))
 from xla_flags import suite_flags
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -32,9 +35,6 @@ def leaves(tree, prefix):
     out[prefix + jax.tree_util.keystr(path)] = np.asarray(x)
   return out
 
-if len(sys.argv) < 3 or sys.argv[1] not in ("save", "compare"):
-  print("engine_numbers.py: error: usage: engine_numbers.py save|compare DIR [ENV-ALGO...]", file=sys.stderr)
-  sys.exit(2)
 mode, d = sys.argv[1], sys.argv[2]
 only = sys.argv[3:]
 os.makedirs(d, exist_ok=True)
