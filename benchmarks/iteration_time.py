@@ -32,10 +32,8 @@ from common import commit, device_name, exploration_for, peak_memory, write_resu
 
 
 def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: int = 1,
-          with_floor: bool = True, progress_every: int = 0) -> dict:
-  """Init, compile and ``warmup + epochs`` epochs of ``seeds`` seeds; ``progress_every`` > 0 times
-  the epoch with train.py's in-epoch progress reports (lazyrl.engine.progress) to a listener."""
-  from lazyrl.engine import progress
+          with_floor: bool = True) -> dict:
+  """Init, compile and ``warmup + epochs`` epochs of ``seeds`` seeds."""
   from lazyrl.run import runner, sharding
   mesh = sharding.seed_mesh(devices, seeds)
   keys = sharding.shard_seeds(runner.seed_keys(range(seeds)), mesh)
@@ -44,17 +42,15 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: in
   jax.block_until_ready(states)
   init_s = time.perf_counter() - t0
   t0 = time.perf_counter()
-  compiled = runner.compile_epoch(config, states, mesh, progress_every=progress_every)
+  compiled = runner.compile_epoch(config, states, mesh)
   compile_s = time.perf_counter() - t0
   times = []
   returns = []
   counts = []
-  reports = []
   for i in range(warmup + epochs):
     t0 = time.perf_counter()
-    with progress.listen(reports.append):
-      states, metrics = compiled(states)
-      jax.block_until_ready(metrics)
+    states, metrics = compiled(states)
+    jax.block_until_ready(metrics)
     dt = time.perf_counter() - t0
     if i >= warmup:
       times.append(dt)
@@ -63,8 +59,7 @@ def bench(config, seeds: int, exploration, epochs: int, warmup: int, devices: in
     print(f"[bench] seeds={seeds} epoch {i}: {dt:.3f}s", file=sys.stderr, flush=True)
   out = {"seeds": seeds, "epoch_s": float(np.median(times)), "epoch_times_s": times,
          "compile_s": compile_s, "init_s": init_s, "peak_memory_bytes": peak_memory(devices), "devices": devices,
-         "eval_returns": returns, "epoch_counts": counts, "floor_s": None, "epoch_over_floor": None,
-         "progress_every": progress_every, "progress_reports": len(reports)}
+         "eval_returns": returns, "epoch_counts": counts, "floor_s": None, "epoch_over_floor": None}
   if with_floor:  # the unit operations, timed on the same device right after (benchmarks/floor.py)
     del compiled
     try:
@@ -117,14 +112,9 @@ def main(argv=None) -> int:
   p.add_argument("--out", default=os.path.join(HERE, "results"))
   p.add_argument("--tag", default="", help="suffix for the result file name")
   p.add_argument("--no-floor", action="store_true", help="skip the unit-operation floor (benchmarks/floor.py)")
-  p.add_argument("--progress-every", type=int, default=0, metavar="N",
-                 help="time the epoch with train.py's progress reports every N real steps (default 0: none)")
   p.add_argument("--floor-seeds", type=int, nargs="+", metavar="N",
                  help="measure the floor only for these seed counts (default: every one)")
   args = p.parse_args(argv)
-  if args.progress_every < 0:
-    print("iteration_time.py: error: --progress-every must be >= 0", file=sys.stderr)
-    return 2
   if any(s < 1 for s in args.seeds + (args.floor_seeds or [])) or args.epochs < 1 or args.warmup < 0:
     print("iteration_time.py: error: --seeds values, --floor-seeds values and --epochs must be >= 1, --warmup >= 0",
           file=sys.stderr)
@@ -143,8 +133,7 @@ def main(argv=None) -> int:
   for seeds in args.seeds:
     with_floor = not args.no_floor and (args.floor_seeds is None or seeds in args.floor_seeds)
     try:
-      r = bench(config, seeds, exploration, args.epochs, args.warmup, args.devices, with_floor,
-                args.progress_every)
+      r = bench(config, seeds, exploration, args.epochs, args.warmup, args.devices, with_floor)
     except Exception as e:  # noqa: BLE001  (only an out-of-memory is recorded; the rest propagates)
       if not is_out_of_memory(e):
         raise

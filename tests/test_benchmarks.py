@@ -160,7 +160,7 @@ def test_iteration_time_records_an_out_of_memory_seed_count_and_goes_on(monkeypa
   import jax
   calls = []
 
-  def fake_bench(config, seeds, exploration, epochs, warmup, devices, with_floor, progress_every=0):
+  def fake_bench(config, seeds, exploration, epochs, warmup, devices, with_floor):
     calls.append((seeds, with_floor))
     if seeds == 20:
       raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 9.1GiB.")
@@ -197,7 +197,7 @@ def test_iteration_time_keeps_the_epoch_when_only_the_floor_runs_out_of_memory(m
       return states, {"eval_return": np.zeros(1)}
 
   monkeypatch.setattr(runner, "init_seeds", lambda config, keys, exploration: {"x": np.zeros(1)})
-  monkeypatch.setattr(runner, "compile_epoch", lambda config, states, mesh, progress_every=0: FakeCompiled())
+  monkeypatch.setattr(runner, "compile_epoch", lambda config, states, mesh: FakeCompiled())
   monkeypatch.setattr(iteration_time.floor, "epoch_counts", lambda config, metrics: {})
   monkeypatch.setattr(iteration_time, "peak_memory", lambda devices: 123)
 

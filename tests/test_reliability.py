@@ -341,7 +341,7 @@ def test_fault_injection_wraps_the_piece_that_makes_the_quantity():
       spec=None, env=None, networks=None, update=None, advantage=False,
       fit=lambda state, key: (model, {"model_loss": jnp.float32(1.0), "model_train_epochs": jnp.float32(2.0)}),
       rollout=lambda state, model, start, key: start,  # what the rollouts would start from
-      train=lambda state, progress_every: (state, metrics))
+      train=lambda state: (state, metrics))
   assert faults.wrap(base, pieces) is pieces
   clean_sac = _SAC(actor_params=ones, critic_params=ones, target_critic_params=ones)
   for quantity in lazyrl.config.NONFINITE_QUANTITIES:
@@ -351,7 +351,7 @@ def test_fault_injection_wraps_the_piece_that_makes_the_quantity():
       state = _Epoch(epoch=jnp.int32(epoch), sac=clean_sac)
       fitted, fit_metrics = wrapped.fit(state, None)
       start = wrapped.rollout(state, fitted, jnp.ones(3), None)
-      after, m = wrapped.train(state, 0)
+      after, m = wrapped.train(state)
       made = {"model_loss": fit_metrics, "model_params": fitted.params, "model_predictions": start,
               "sac_loss": {k: m[k] for k in sac.UPDATE_METRICS}, "actor_params": after.sac.actor_params,
               "critic_params": (after.sac.critic_params, after.sac.target_critic_params),

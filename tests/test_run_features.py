@@ -1,5 +1,5 @@
-"""What a run does around training: TensorBoard events, a diverging seed frozen alone, progress
-from inside the compiled epoch, and ``--resume`` to the epoch count the run was started with.
+"""What a run does around training: TensorBoard events, a diverging seed frozen alone, the
+progress bar (paced, with an epoch that sends nothing to the host), and ``--resume`` to the epoch count the run was started with.
 
 The runs are ``scripts/train.py`` (its ``main`` in this process) on the tiny pointmaze config of
 ``engine_helpers`` (the cheapest program), 3 seeds. "Equal" compares every ``metrics.csv`` cell
@@ -8,6 +8,7 @@ except the wall-clock ``wall_s`` as text.
 import importlib.util
 import json
 import os
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -15,7 +16,6 @@ import numpy as np
 import pytest
 
 import lazyrl
-from lazyrl.engine import progress
 from lazyrl.run import checkpoint, launch, rundir, runner
 from lazyrl.run import tensorboard as tb
 from lazyrl.run.options import RunOptions
@@ -152,38 +152,58 @@ def test_resume_finishes_the_run_that_was_started(reference, base_argv, tmp_path
   assert code == 0 and checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 5
 
 
-def test_progress_scan_is_the_plain_scan_in_chunks():
-  """``progress.scan``: the same carry as ``lax.scan`` over the same indices, reports after each full
-  chunk (none for the 1 step past the last chunk), nothing at all with ``every=0``."""
-  step = lambda c, i: c * 1.5 + jnp.sin(i.astype(jnp.float32))  # order-sensitive
-  plain = jax.lax.scan(lambda c, i: (step(c, i), None), jnp.float32(0.5), jnp.arange(10))[0]
-  for every, reports in ((0, []), (3, [3, 6, 9]), (5, [5, 10]), (10, [10])):
-    heard = []
-    with progress.listen(heard.append):
-      out = jax.jit(progress.scan, static_argnums=(0, 2, 3))(step, jnp.float32(0.5), 10, every)
-      jax.effects_barrier()
-    assert float(out) == float(plain) and heard == reports, (every, heard)
+class _FakeRun:
+  def __init__(self, epoch_length, epoch=0):
+    self.config = SimpleNamespace(epoch_length=epoch_length, algo="lamps")
+    self.epoch, self.title = epoch, "lamps on pointmaze"
 
 
-def test_progress_from_inside_the_epoch_changes_no_number(reference, pm_file, tmp_path):
-  """``RunOptions.progress``: the epoch reports its real steps every tenth of it; same numbers."""
+def test_progress_bar_is_exact_at_epoch_ends_and_paced_by_the_previous_epoch(monkeypatch):
+  """``run.bar.Bar``: a run's first epoch here does not move the count; the next one moves at the
+  previous epoch's pace, never past 95% before it ends; every epoch's end sets the exact count."""
+  from lazyrl.run import bar as barmod
+  clock = [100.0]
+  monkeypatch.setattr(barmod.time, "perf_counter", lambda: clock[0])
+  run = _FakeRun(epoch_length=200, epoch=1)
+  b = barmod.Bar([run], epochs=4)
+  try:
+    assert b.bar.n == 200 and b.position(clock[0]) == 200      # one epoch done before this process
+    b.start(run)
+    clock[0] += 30.0
+    assert b.position(clock[0]) == 200                         # no pace known yet
+    run.epoch = 2
+    b.done(run, {"eval_return": np.array([1.0, 2.0]), "env_steps": np.array([40.0, 40.0])})
+    assert b.bar.n == 400 and b.epoch_s[id(run)] == pytest.approx(30.0)
+    b.start(run)
+    clock[0] += 15.0
+    assert b.position(clock[0]) == 400 + 100                   # half of the previous epoch's time
+    clock[0] += 60.0
+    assert b.position(clock[0]) == 400 + int(200 * barmod.PACED_SHARE)
+    run.epoch = 3
+    b.done(run, {"eval_return": np.array([1.0, 2.0]), "env_steps": np.array([40.0, 40.0])})
+    assert b.bar.n == 600 and b.position(clock[0]) == 600
+  finally:
+    b.close()
+
+
+def test_the_epoch_sends_nothing_to_the_host(pm_file):
+  """No host callback in the compiled epoch: JAX's persistent cache keeps it, so a second process
+  of the same config loads it instead of compiling (``RunOptions.progress`` changes nothing)."""
   cfg = tiny_config("pointmaze", "lamps")
   ex = lazyrl.load_exploration(pm_file)
-  run = runner.Run.new(cfg, SEEDS, ex, str(tmp_path / "p"), epochs=2, options=RunOptions(tensorboard=False))
-  heard = []
-  with progress.listen(heard.append):
-    run.precompile()
-    run.step(2)
-    first = list(heard)
-    run.step(2)
-  run.close()
-  every = runner.progress_every(cfg)
-  assert every == 2 and first == list(range(every, cfg.epoch_length + 1, every))
-  assert heard == first * 2
-  drop = lambda rows: [{k: repr(v) for k, v in r.items() if k != "wall_s"} for r in rows]
+  shapes = runner.state_shapes(cfg, SEEDS, ex)
+  text = runner.epoch_seeds.lower(cfg, shapes).as_text()
+  assert "callback" not in text.lower()
+
+
+def test_progress_bar_changes_no_number(reference, pm_file, tmp_path):
+  """``RunOptions.progress``: the same rows as the reference run without a bar."""
+  cfg = tiny_config("pointmaze", "lamps")
+  ex = lazyrl.load_exploration(pm_file)
+  launch.train(launch.config_runs([cfg], SEEDS, str(tmp_path / "p")), ex, 2,
+               RunOptions(tensorboard=False, progress=True))
   ref = csv_cells(os.path.join(reference, "metrics.csv"))
-  assert [{k: v for k, v in r.items() if k != "wall_s"} for r in drop(run.rows)] == \
-      [r for r in ref if r["epoch"] in ("0", "1")]
+  assert csv_cells(str(tmp_path / "p" / "metrics.csv")) == [r for r in ref if r["epoch"] in ("0", "1")]
 
 
 def test_no_tensorboard_and_the_cpu_note(base_argv, tmp_path, capsys):

@@ -14,8 +14,8 @@ dataset (a shipped default rolled out per seed, ``--shared-exploration``: one fo
 than the preset's ν is used whole) and the training are
 ``lazyrl.run.launch``'s: a program calling it gets the same runs from the same inputs.
 ``--budget-minutes`` stops before an epoch (a round) that would overrun it. TensorBoard events go
-to ``--out/tb/seed-<k>/`` (``--no-tensorboard``: none); the progress bar counts real env steps and
-moves within an epoch (``--no-progress``: no bar). ``--resume DIR`` trains to the epoch count the
+to ``--out/tb/seed-<k>/`` (``--no-tensorboard``: none); the progress bar counts real env steps,
+paced within an epoch by the one before (``--no-progress``: no bar). ``--resume DIR`` trains to the epoch count the
 run was started with (``--epochs N`` changes it). A seed whose epoch turns NaN / inf is frozen at
 its last good state while the others train on; the run then ends with exit code 3 naming it
 (``--stop-on-nonfinite``: stop the whole run at once). Bad flags: one line on stderr, exit code 2.
@@ -66,7 +66,7 @@ def build_parser():
                  help="stop before an epoch (a round of every run) that would end more than this many "
                       "minutes after train.py started, judged by the previous one")
   p.add_argument("--no-progress", dest="progress", action="store_false",
-                 help="no progress bar (nor the in-epoch progress reports that move it)")
+                 help="no progress bar")
   p.add_argument("--no-tensorboard", dest="tensorboard", action="store_false",
                  help="write no TensorBoard events (tb/)")
   p.add_argument("--stop-on-nonfinite", action="store_true",

@@ -78,8 +78,8 @@ def wrap(config, pieces):
     return pieces._replace(rollout=injected_rollout)
   train = pieces.train
 
-  def injected_train(state, progress_every):
-    out, metrics = train(state, progress_every)
+  def injected_train(state):
+    out, metrics = train(state)
     if quantity == "sac_loss":
       return out, metrics | inject(config, state, {k: metrics[k] for k in sac.UPDATE_METRICS})
     if quantity == "eval_return":

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lazyrl.datasets.format import Exploration
-from lazyrl.engine import faults, mm, model_fit, numerics, pdam, progress, replay, rollouts, sac
+from lazyrl.engine import faults, mm, model_fit, numerics, pdam, replay, rollouts, sac
 from lazyrl.engine.networks import Networks
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
@@ -90,7 +90,7 @@ class Components(NamedTuple):
   # The epoch's pieces, as lamps_step calls them (lazyrl.engine.faults may wrap them):
   fit: Callable              # (state, key) -> (model, fit metrics): :func:`_fit`
   rollout: Callable          # (state, model, start, key) -> (rollout buffer, finite): :func:`_rollout`
-  train: Callable            # (state, progress_every) -> (state, metrics): :func:`_train`
+  train: Callable            # state -> (state, metrics): :func:`_train`
 
 
 @functools.lru_cache(maxsize=None)
@@ -360,7 +360,7 @@ def _count_model_work(config, work: Metrics, fitted: jax.Array, state: TrainingS
           "model_minibatches": work["model_minibatches"] + epochs * batches}
 
 
-def _train(config, state: TrainingState, progress_every: int) -> tuple[TrainingState, Metrics]:
+def _train(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   """The epoch up to its end check: ``epoch_length`` real steps with their fits, rollouts and SAC
   updates, the PDAM diagnostics, LAMPS-MM's ring push, the evaluation, and every metric of
   :func:`lamps_step` but ``nonfinite``. The state's epoch counter is not yet advanced."""
@@ -384,7 +384,10 @@ def _train(config, state: TrainingState, progress_every: int) -> tuple[TrainingS
 
   acc0 = {k: jnp.float32(0) for k in SAC_METRICS} | {"alpha": state.sac.alpha, "updates": jnp.int32(0)}
   work0 = {k: jnp.float32(0) for k in MODEL_WORK}
-  state, acc, work = progress.scan(step, (state, acc0, work0), config.epoch_length, progress_every)
+  def body(carry, i):
+    return step(carry, i), None
+
+  (state, acc, work), _ = jax.lax.scan(body, (state, acc0, work0), jnp.arange(config.epoch_length))
 
   diagnostics = {}
   if config.pdam_diagnostics:  # key folded off the state's key: the training stream is unchanged
@@ -411,7 +414,7 @@ def _train(config, state: TrainingState, progress_every: int) -> tuple[TrainingS
 
 
 @at_config_precision
-def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[TrainingState, Metrics]:
+def lamps_step(config, state: TrainingState) -> tuple[TrainingState, Metrics]:
   """Exactly one training epoch (docs/algorithm.md §1.5 loop body), then evaluation: the epoch of every
   algorithm (``lamps``, ``lamps-mm``, ``mbpo``, ``mbpo-sysid``, ``mbpo-sysid-2x``; the module
   docstring says how they differ).
@@ -429,11 +432,8 @@ def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[T
 
   The epoch is :func:`_train` (through ``components(config).train``), then its end check of the
   SAC metrics, the actor, the critics and the evaluation (:func:`lazyrl.engine.numerics.check`).
-
-  ``progress_every`` (static; 0: off) reports the real steps done to the host every that many
-  steps (:mod:`lazyrl.engine.progress`), for progress bars; it changes no number.
   """
-  state, metrics = components(config).train(state, progress_every)
+  state, metrics = components(config).train(state)
   sac_state = state.sac
   fault_mask, finite = numerics.check(
       config, state, sac_loss={k: metrics[k] for k in sac.UPDATE_METRICS},
@@ -444,7 +444,7 @@ def lamps_step(config, state: TrainingState, progress_every: int = 0) -> tuple[T
   return state.replace(epoch=state.epoch + 1, faults=fault_mask, finite=finite), metrics
 
 
-def lamps_step_seeds(config, states: TrainingState, progress_every: int = 0) -> tuple[TrainingState, Metrics]:
+def lamps_step_seeds(config, states: TrainingState) -> tuple[TrainingState, Metrics]:
   """``jax.vmap(lamps_step, in_axes=(None, 0))`` for seeds that share one clock (the runner's case).
 
   Every seed of a run is at the same epoch and has made the same number of real steps, so the
@@ -457,7 +457,6 @@ def lamps_step_seeds(config, states: TrainingState, progress_every: int = 0) -> 
   every rollout step, the ensemble's parameters and Adam moments on every minibatch.) Same numbers
   as the plain vmap; the states' layout is unchanged. The seed axis is named
   ``faults.SEED_AXIS`` (the testing aid's ``inject_nonfinite_seed`` reads it).
-  ``progress_every``: see :func:`lamps_step`.
   """
   def clock(ring: replay.Ring) -> dict[str, jax.Array]:
     return dict(ptr=ring.ptr[0], size=ring.size[0], capacity=ring.capacity[0])
@@ -465,7 +464,7 @@ def lamps_step_seeds(config, states: TrainingState, progress_every: int = 0) -> 
   def one(state, epoch, model_clock, real_clock):
     state = state.replace(epoch=epoch, model_data=state.model_data.replace(**model_clock),
                           real_data=state.real_data.replace(**real_clock))
-    return lamps_step(config, state, progress_every)
+    return lamps_step(config, state)
 
   return jax.vmap(one, in_axes=(0, None, None, None), axis_name=faults.SEED_AXIS)(
       states, states.epoch[0], clock(states.model_data), clock(states.real_data))

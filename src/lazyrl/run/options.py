@@ -18,10 +18,9 @@ class RunOptions:
   """The options of a training command (``train.py``'s run flags).
 
   Attributes:
-    progress: a bar of real env steps on stderr (``--no-progress``: none), moved within an epoch by
-      the compiled epoch's reports (:mod:`lazyrl.engine.progress`; same numbers). JAX's persistent
-      cache keeps no program with such reports, so with ``progress`` the epoch compiles in every
-      process.
+    progress: a bar of real env steps on stderr (``--no-progress``: none), exact at every epoch's
+      end and paced within an epoch by the previous one (:mod:`lazyrl.run.bar`); the compiled
+      epoch is the same either way.
     tensorboard: TensorBoard events in each run's ``tb/`` (``--no-tensorboard``: none).
     checkpoint_every: a checkpoint every that many epochs, and after the last.
     budget_minutes: stop before a round of epochs (one epoch of every run) that would end more than

@@ -17,16 +17,6 @@ from lazyrl.engine.mbrl import init, lamps_step_seeds
 from lazyrl.config import Config
 from lazyrl.datasets.format import Exploration
 
-# Real steps between the progress reports from inside a compiled epoch (lazyrl.engine.progress).
-PROGRESS_STEPS = 100
-
-
-def progress_every(config: Config) -> int:
-  """The report interval of an epoch with in-epoch progress: :data:`PROGRESS_STEPS` real steps,
-  or a tenth of a shorter epoch."""
-  return max(1, min(PROGRESS_STEPS, config.epoch_length // 10))
-
-
 def seed_keys(seeds: Sequence[int]) -> jax.Array:
   return jax.vmap(jax.random.key)(jnp.asarray(list(seeds), dtype=jnp.uint32))
 
@@ -50,8 +40,7 @@ def init_on(mesh, config: Config, seeds: Sequence[int], exploration: Exploration
   return init_seeds(config, sharding.shard_seeds(seed_keys(seeds), mesh), exploration)
 
 
-epoch_seeds = jax.jit(lamps_step_seeds, static_argnums=0, static_argnames="progress_every",
-                      donate_argnums=1)  # vmap, one shared clock
+epoch_seeds = jax.jit(lamps_step_seeds, static_argnums=0, donate_argnums=1)  # vmap, one shared clock
 
 
 @functools.partial(jax.jit, donate_argnums=0)
@@ -72,27 +61,18 @@ def state_shapes(config: Config, seeds: Sequence[int], exploration: Exploration 
   return jax.eval_shape(make_init(config), seed_keys(seeds), exploration)
 
 
-def make_epoch(config: Config, mesh=None, progress_every: int = 0):
+def make_epoch(config: Config, mesh=None):
   """``epoch(states) -> (states, metrics)``: one compiled epoch of every seed (state donated).
 
   With a ``mesh`` (:func:`lazyrl.run.sharding.seed_mesh`) every device runs the epoch of its seeds.
-  ``progress_every`` > 0 reports the real steps done every that many steps
-  (:mod:`lazyrl.engine.progress`).
   """
-  extra = _progress_kwargs(progress_every)
   if mesh is not None:
-    return functools.partial(sharding.epoch_on_mesh, config, mesh, **extra)
-  return functools.partial(epoch_seeds, config, **extra)
+    return functools.partial(sharding.epoch_on_mesh, config, mesh)
+  return functools.partial(epoch_seeds, config)
 
 
-def _progress_kwargs(progress_every: int) -> dict:
-  """``progress_every`` as a keyword only when it is on: jit keys its cache on the keywords given, so
-  an epoch without reports shares one trace with a plain ``epoch_seeds(config, states)`` call."""
-  return {"progress_every": progress_every} if progress_every else {}
-
-
-def compile_epoch(config: Config, states, mesh=None, progress_every: int = 0):
+def compile_epoch(config: Config, states, mesh=None):
   """The epoch of :func:`make_epoch` compiled ahead of time for ``states`` (``lower().compile()``)."""
   if mesh is None:
-    return epoch_seeds.lower(config, states, **_progress_kwargs(progress_every)).compile()
-  return sharding.epoch_on_mesh.lower(config, mesh, states, **_progress_kwargs(progress_every)).compile()
+    return epoch_seeds.lower(config, states).compile()
+  return sharding.epoch_on_mesh.lower(config, mesh, states).compile()

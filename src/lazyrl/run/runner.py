@@ -28,12 +28,10 @@ from lazyrl.run.bar import Bar
 from lazyrl.run.faults import NumericalFault, SeedFaults, check_finite, fault_masks
 from lazyrl.run.options import RunOptions
 from lazyrl.run.rundir import CHECKPOINTS, CURVE_FILE, METRICS_FILE, RunDir, run_record
-from lazyrl.run.programs import (compile_epoch, init_on, init_seeds, make_epoch, progress_every, put_seed,
-                                 seed_keys, state_shapes)
+from lazyrl.run.programs import compile_epoch, init_on, init_seeds, make_epoch, put_seed, seed_keys, state_shapes
 # kept importable from here, where the benchmarks and older programs look for them
-from lazyrl.run.programs import PROGRESS_STEPS, epoch_seeds, make_init  # noqa: F401
+from lazyrl.run.programs import epoch_seeds, make_init  # noqa: F401
 from lazyrl.run.rundir import RUN_FILE, read_run  # noqa: F401
-from lazyrl.engine import progress as engine_progress
 from lazyrl.config import Config, config_from_dict
 from lazyrl.datasets.format import Exploration
 from lazyrl.errors import CheckpointError, LazyRLError
@@ -63,9 +61,7 @@ class Run:
   :meth:`new` and :meth:`resume` make one ready to step; it holds its folder's lock
   (:class:`lazyrl.run.rundir.RunDir`) until :meth:`close`. :meth:`step` trains one epoch and
   writes ``metrics.csv``, ``curve.png``, the TensorBoard events (``options.tensorboard``) and,
-  every ``options.checkpoint_every`` epochs, a checkpoint. ``options.progress`` compiles the epoch
-  with in-epoch progress reports (:mod:`lazyrl.engine.progress`; same numbers). With
-  ``options.stop_on_nonfinite`` a NaN / inf raises :class:`NumericalFault` at once; otherwise the
+  every ``options.checkpoint_every`` epochs, a checkpoint. With ``options.stop_on_nonfinite`` a NaN / inf raises :class:`NumericalFault` at once; otherwise the
   faulty seeds are frozen (:meth:`step`).
   """
 
@@ -86,8 +82,7 @@ class Run:
       mine = [r for r in self.rows if r["seed"] == seed]
       if mine and mine[-1]["frozen"]:
         self.faults.freeze(i, jax.tree.map(lambda x: checkpoint.to_host(x[i]), self.states), dict(mine[-1]))
-    self.progress_every = progress_every(config) if options.progress else 0
-    self.epoch_fn = make_epoch(config, self.mesh, self.progress_every)
+    self.epoch_fn = make_epoch(config, self.mesh)
     self.title = f"{config.algo} on {config.env}"
     self.tb = None  # opened by the first epoch's files (_write)
 
@@ -144,7 +139,7 @@ class Run:
   def precompile(self) -> float:
     """Compiles the epoch ahead of time and uses it; the seconds it took."""
     t0 = time.perf_counter()
-    self.epoch_fn = compile_epoch(self.config, self.states, self.mesh, self.progress_every)
+    self.epoch_fn = compile_epoch(self.config, self.states, self.mesh)
     return time.perf_counter() - t0
 
   def _last_good(self, index: int) -> dict:
@@ -253,26 +248,25 @@ def train_interleaved(runs: Sequence[Trainable], epochs: int, options: RunOption
   bar = Bar(runs, epochs) if options.progress and runs else None
   last_round = None
   try:
-    with engine_progress.listen(bar.inside if bar is not None else (lambda steps: None)):
-      while todo := [r for r in runs if r.epoch < epochs]:
-        low = min(r.epoch for r in todo)
-        if deadline is not None and last_round is not None and time.perf_counter() + last_round > deadline:
-          print(f"lazyrl: stopping at epoch {low} of {epochs}: another round ({last_round:.0f} s) would "
-                f"overrun the {deadline - t_start:.0f} s budget", file=sys.stderr, flush=True)
-          return False
-        t0 = time.perf_counter()
-        for run in (r for r in todo if r.epoch == low):
-          if bar is not None:
-            bar.start()
-          try:
-            metrics = run.step(epochs)
-          except NumericalFault as e:
-            if len(runs) == 1:
-              raise
-            raise NumericalFault(f"{run.title}: {e}") from None  # which of the runs
-          if bar is not None:
-            bar.done(run, metrics)
-        last_round = time.perf_counter() - t0
+    while todo := [r for r in runs if r.epoch < epochs]:
+      low = min(r.epoch for r in todo)
+      if deadline is not None and last_round is not None and time.perf_counter() + last_round > deadline:
+        print(f"lazyrl: stopping at epoch {low} of {epochs}: another round ({last_round:.0f} s) would "
+              f"overrun the {deadline - t_start:.0f} s budget", file=sys.stderr, flush=True)
+        return False
+      t0 = time.perf_counter()
+      for run in (r for r in todo if r.epoch == low):
+        if bar is not None:
+          bar.start(run)
+        try:
+          metrics = run.step(epochs)
+        except NumericalFault as e:
+          if len(runs) == 1:
+            raise
+          raise NumericalFault(f"{run.title}: {e}") from None  # which of the runs
+        if bar is not None:
+          bar.done(run, metrics)
+      last_round = time.perf_counter() - t0
   finally:
     if bar is not None:
       bar.close()

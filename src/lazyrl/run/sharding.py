@@ -79,14 +79,13 @@ def devices_of(tree: Any) -> int:
   return max(len(leaf.sharding.device_set) for leaf in jax.tree.leaves(tree))
 
 
-def _epoch_shards(config, mesh: Mesh, states, progress_every: int = 0):
+def _epoch_shards(config, mesh: Mesh, states):
   """:func:`lazyrl.engine.mbrl.lamps_step_seeds` on each device's seeds. ``check_vma=False``: loops
   such as ``jax_utils.maybe`` carry a flag that is per-device in and device-invariant out."""
-  local = functools.partial(lamps_step_seeds, config, progress_every=progress_every)
+  local = functools.partial(lamps_step_seeds, config)
   return jax.shard_map(local, mesh=mesh, in_specs=P(AXIS), out_specs=P(AXIS),
                        check_vma=False)(states)
 
 
 # One compilation per (config, mesh): every device runs the one-device epoch on its own seeds.
-epoch_on_mesh = jax.jit(_epoch_shards, static_argnums=(0, 1), static_argnames="progress_every",
-                        donate_argnums=2)
+epoch_on_mesh = jax.jit(_epoch_shards, static_argnums=(0, 1), donate_argnums=2)
