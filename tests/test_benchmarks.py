@@ -368,3 +368,20 @@ def test_mbrl_lib_comparison_rejects_bad_input(capsys, tmp_path):
   assert mc.main(["--mbrl-path", str(tmp_path / "nowhere")]) == 2
   err = capsys.readouterr().err
   assert "--seeds values must be >= 1" in err and "is not a folder" in err
+
+
+def test_start_time_times_train_py_cold_then_warm(tmp_path):
+  """start_time.py: two train.py processes sharing a new cache; the second finds the first's programs."""
+  import start_time
+  from engine_helpers import exploration_file
+  ex = exploration_file(tmp_path, "pointmaze")
+  argv = ["--env", "pointmaze", "--seeds", "1", "--runs", "2", "--exploration", ex, "--out", str(tmp_path),
+          "--tag", "t"] + TINY_SET
+  assert start_time.main(argv) == 0
+  with open(tmp_path / "start_time_pointmaze_lamps_1seeds_cpu_t.json") as f:
+    r = json.load(f)
+  cold, warm = r["runs"]
+  assert cold["cache"] == "cold" and warm["cache"] == "warm"
+  for run in (cold, warm):
+    assert 0 < run["to_first_epoch_s"] < run["process_s"] and run["epoch_wall_s"] > 0
+  assert r["to_first_epoch_warm_s"] == warm["to_first_epoch_s"] < cold["to_first_epoch_s"]

@@ -6,7 +6,9 @@ on a mesh of them (:mod:`lazyrl.run.sharding`).
 """
 from __future__ import annotations
 
+import concurrent.futures
 import functools
+import time
 from typing import Sequence
 
 import jax
@@ -76,3 +78,17 @@ def compile_epoch(config: Config, states, mesh=None):
   if mesh is None:
     return epoch_seeds.lower(config, states).compile()
   return sharding.epoch_on_mesh.lower(config, mesh, states).compile()
+
+
+# Background compiles of epochs (:func:`compile_epoch_soon`): XLA compiles without holding the GIL.
+_COMPILES = concurrent.futures.ThreadPoolExecutor(max_workers=4, thread_name_prefix="lazyrl-compile")
+
+
+def compile_epoch_soon(config: Config, like, mesh=None) -> concurrent.futures.Future:
+  """:func:`compile_epoch` for the state shapes ``like`` in a background thread, so that it
+  overlaps what the caller does next (the init's own compile and run): a future of
+  ``(compiled epoch, seconds)``."""
+  def work():
+    t0 = time.perf_counter()
+    return compile_epoch(config, like, mesh), time.perf_counter() - t0
+  return _COMPILES.submit(work)

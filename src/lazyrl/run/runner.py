@@ -28,7 +28,8 @@ from lazyrl.run.bar import Bar
 from lazyrl.run.faults import NumericalFault, SeedFaults, check_finite, fault_masks
 from lazyrl.run.options import RunOptions
 from lazyrl.run.rundir import CHECKPOINTS, CURVE_FILE, METRICS_FILE, RunDir, run_record
-from lazyrl.run.programs import compile_epoch, init_on, init_seeds, make_epoch, put_seed, seed_keys, state_shapes
+from lazyrl.run.programs import (compile_epoch, compile_epoch_soon, init_on, init_seeds, make_epoch, put_seed,
+                                 seed_keys, state_shapes)
 # kept importable from here, where the benchmarks and older programs look for them
 from lazyrl.run.programs import epoch_seeds, make_init  # noqa: F401
 from lazyrl.run.rundir import RUN_FILE, read_run  # noqa: F401
@@ -67,9 +68,11 @@ class Run:
 
   def __init__(self, config: Config, seeds: Sequence[int], exploration: Exploration | None, folder: RunDir,
                record: dict, states, options: RunOptions = RunOptions(), epoch: int = 0,
-               rows: Sequence[dict] = (), faults: Sequence[str] = ()):
+               rows: Sequence[dict] = (), faults: Sequence[str] = (), compiling=None):
     """The run of the locked ``folder`` (its ``record``) at ``epoch``, with ``states`` and the
-    ``rows`` and fault messages of the epochs before; :meth:`new` and :meth:`resume` make them."""
+    ``rows`` and fault messages of the epochs before, and ``compiling`` the future of its epoch's
+    compile (:func:`lazyrl.run.programs.compile_epoch_soon`) if one was started; :meth:`new` and
+    :meth:`resume` make them."""
     self.config, self.seeds, self.exploration = config, list(seeds), exploration
     self.folder, self.record, self.options = folder, record, options
     self.out_dir = folder.path
@@ -82,7 +85,7 @@ class Run:
       mine = [r for r in self.rows if r["seed"] == seed]
       if mine and mine[-1]["frozen"]:
         self.faults.freeze(i, jax.tree.map(lambda x: checkpoint.to_host(x[i]), self.states), dict(mine[-1]))
-    self.epoch_fn = make_epoch(config, self.mesh)
+    self.epoch_fn, self.compiling = make_epoch(config, self.mesh), compiling
     self.title = f"{config.algo} on {config.env}"
     self.tb = None  # opened by the first epoch's files (_write)
 
@@ -96,7 +99,10 @@ class Run:
     mesh = sharding.seed_mesh(options.devices, len(seeds))  # checks the device count
     folder = RunDir.create(out_dir, record, options.overwrite)
     with folder.closed_on_error():
-      return cls(config, seeds, exploration, folder, record, init_on(mesh, config, seeds, exploration), options)
+      like = sharding.abstract_on(state_shapes(config, seeds, exploration), mesh)
+      compiling = compile_epoch_soon(config, like, mesh)  # beside the init's compile and run
+      return cls(config, seeds, exploration, folder, record, init_on(mesh, config, seeds, exploration), options,
+                 compiling=compiling)
 
   @classmethod
   def resume(cls, config: Config, seeds: Sequence[int], exploration: Exploration | None, out_dir: str,
@@ -114,8 +120,10 @@ class Run:
       if epochs is None:
         record["epochs"] = int(old.get("epochs", config.num_epochs))
       like = sharding.abstract_on(state_shapes(config, seeds, exploration), mesh)  # checks the dataset first
+      compiling = compile_epoch_soon(config, like, mesh)  # beside the init or the restore
       if checkpoint.latest_epoch(folder.checkpoints) is None:
-        return cls(config, seeds, exploration, folder, record, init_on(mesh, config, seeds, exploration), options)
+        return cls(config, seeds, exploration, folder, record, init_on(mesh, config, seeds, exploration), options,
+                   compiling=compiling)
       states, meta = checkpoint.restore(folder.checkpoints, like, expect={"seeds": record["seeds"]})
       saved = config_from_dict(meta["config"]).to_dict() if "config" in meta else record["config"]
       if saved != record["config"]:
@@ -124,7 +132,7 @@ class Run:
         raise CheckpointError(f"checkpoint {meta.get('epoch')} in {folder.checkpoints} belongs to another run: "
                               f"its config differs ({fields})")
       return cls(config, seeds, exploration, folder, record, states, options, epoch=meta["epoch"],
-                 rows=meta["rows"], faults=meta.get("faults", []))
+                 rows=meta["rows"], faults=meta.get("faults", []), compiling=compiling)
 
   @functools.cached_property
   def like(self):
@@ -137,7 +145,11 @@ class Run:
     return [dict(r, **{TB_STEP: int(round(r["env_steps"] / mult))}) for r in rows]
 
   def precompile(self) -> float:
-    """Compiles the epoch ahead of time and uses it; the seconds it took."""
+    """Compiles the epoch ahead of time (or waits for the compile :meth:`new` or :meth:`resume`
+    started) and uses it; the seconds the compile took."""
+    if self.compiling is not None:
+      (self.epoch_fn, seconds), self.compiling = self.compiling.result(), None
+      return seconds
     t0 = time.perf_counter()
     self.epoch_fn = compile_epoch(self.config, self.states, self.mesh)
     return time.perf_counter() - t0
@@ -173,6 +185,8 @@ class Run:
     """
     epoch = self.epoch
     t0 = time.perf_counter()
+    if self.compiling is not None:
+      self.precompile()
     self.states, metrics = self.epoch_fn(self.states)
     metrics = jax.device_get(metrics)
     if self.options.stop_on_nonfinite:

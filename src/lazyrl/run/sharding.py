@@ -71,7 +71,8 @@ def abstract_on(tree: Any, mesh: Mesh | None) -> Any:
   """``jax.ShapeDtypeStruct``s of ``tree`` with the shardings of ``mesh`` (restore targets; none
   for a None mesh: :func:`lazyrl.run.checkpoint.restore` then uses the default device)."""
   return jax.tree.map(lambda x: jax.ShapeDtypeStruct(
-      x.shape, x.dtype, sharding=None if mesh is None else leaf_sharding(mesh, x)), tree)
+      x.shape, x.dtype, sharding=None if mesh is None else leaf_sharding(mesh, x),
+      weak_type=getattr(x, "weak_type", False)), tree)
 
 
 def devices_of(tree: Any) -> int:
