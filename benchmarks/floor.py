@@ -232,6 +232,19 @@ def unit_program(config, prepared, name: str, iters: int | None = None):
   return compiled, fresh, unit_states, iters
 
 
+def time_program(compiled, fresh, unit_states, reps: int) -> list[float]:
+  """Wall seconds of ``reps`` runs of a compiled unit program (:func:`unit_program`), each on a
+  fresh carry, after one warm-up run."""
+  jax.block_until_ready(compiled(unit_states, fresh(), jax.random.key(1)))  # warm-up
+  times = []
+  for r in range(reps):
+    carry = jax.block_until_ready(fresh())
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(unit_states, carry, jax.random.key(2 + r)))
+    times.append(time.perf_counter() - t0)
+  return times
+
+
 def measure_units(config, states, reps: int = 5, units=None, log=sys.stderr) -> dict[str, dict]:
   """Times every unit on ``states`` (the vmapped initial states of the seeds).
 
@@ -246,13 +259,7 @@ def measure_units(config, states, reps: int = 5, units=None, log=sys.stderr) -> 
     t0 = time.perf_counter()
     compiled, fresh, unit_states, iters = unit_program(config, prepared, name)
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(unit_states, fresh(), jax.random.key(1)))  # warm-up
-    times = []
-    for r in range(reps):
-      carry = jax.block_until_ready(fresh())
-      t0 = time.perf_counter()
-      jax.block_until_ready(compiled(unit_states, carry, jax.random.key(2 + r)))
-      times.append(time.perf_counter() - t0)
+    times = time_program(compiled, fresh, unit_states, reps)
     out[name] = {"per_iteration_s": float(np.median(times)) / iters, "compile_s": compile_s,
                  "iterations": iters, "times_s": times}
     print(f"[floor] seeds={seeds} {name}: {1e3 * out[name]['per_iteration_s']:.4f} ms/iteration "

@@ -124,13 +124,7 @@ def summarise(events: list[dict], iterations: int, top: int = 12) -> dict:
 
 
 def profile_one(compiled, fresh, unit_states, iters: int, trace_dir: str, reps: int = 3) -> dict:
-  jax.block_until_ready(compiled(unit_states, fresh(), jax.random.key(1)))  # warm-up
-  walls = []
-  for r in range(reps):
-    carry = jax.block_until_ready(fresh())
-    t0 = time.perf_counter()
-    jax.block_until_ready(compiled(unit_states, carry, jax.random.key(2 + r)))
-    walls.append(time.perf_counter() - t0)
+  walls = floor.time_program(compiled, fresh, unit_states, reps)
   carry = jax.block_until_ready(fresh())
   with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
     jax.block_until_ready(compiled(unit_states, carry, jax.random.key(9)))
