@@ -50,6 +50,19 @@ def test_sysid_presets():
   assert lazyrl.make_config("halfcheetah", "mbpo").num_steps == 400_000
 
 
+def test_presets_are_one_table():
+  """``PRESETS`` holds every env x algo x sysid_preset; ``preset`` is a copy of its entry, and
+  ``sysid_preset`` changes only the MBPO-SysIDs' values."""
+  from lazyrl.envs.registry import env_names
+  assert set(cfg.PRESETS) == {(e, a, s) for e in env_names() for a in cfg.ALGOS for s in cfg.SYSID_PRESETS}
+  for (env, algo, sp), values in cfg.PRESETS.items():
+    got = cfg.preset(env, algo, sp)
+    assert got == values and got is not values
+    other = cfg.PRESETS[(env, algo, "repo" if sp == "paper" else "paper")]
+    assert (values == other) or algo in ("mbpo-sysid", "mbpo-sysid-2x")
+  assert cfg.preset("hopper", "mbpo-sysid", "repo")["num_sac_updates_per_step"] == 30
+
+
 def test_rollout_schedule_matches_spec():
   hopper, ant, humanoid = (lazyrl.make_config(e) for e in ("hopper", "ant", "humanoid"))
   assert hopper.rollout_length(0) == 1 and hopper.rollout_length(149) == 15

@@ -235,8 +235,8 @@ def test_preset_schedules_equal_mbrl_lib_float_formula():
   (On some other schedules float rounding makes mbrl-lib's value one less, e.g. (0, 22, 1, 23) at
   epoch 14: 15 instead of the exact 16; lazyrl uses the exact value.)
   """
-  from lazyrl.config import _ENV, _MBPO_POINTMAZE  # pylint: disable=import-outside-toplevel
-  schedules = {v["rollout_schedule"] for v in _ENV.values()} | {_MBPO_POINTMAZE["rollout_schedule"]}
+  from lazyrl.config import PRESETS  # pylint: disable=import-outside-toplevel
+  schedules = {v["rollout_schedule"] for v in PRESETS.values()}
   assert (20, 100, 1, 25) in schedules and (20, 150, 1, 15) in schedules
   for s in schedules:
     cfg = dataclasses.replace(_BASE, rollout_schedule=s)

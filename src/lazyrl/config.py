@@ -245,7 +245,35 @@ class Config:
 
 
 # ---- presets (docs/algorithm.md §1.2) --------------------------------------------------------------------
-# The small tasks' shared rows (lazyrl.envs.small; see _ENV below for their provenance).
+# One row per env: ``"all"``, the values every algorithm shares, then one column per preset of
+# docs/algorithm.md §1.2 with its run size (num_steps, effective_model_rollouts_per_step,
+# num_sac_updates_per_step) and its own values: ``"lamps"`` (lambs_<env>.yaml; LAMPS and
+# LAMPS-MM), ``"sysid-paper"`` (the paper's Appendix) and ``"sysid-repo"`` (sysid_<env>.yaml) for
+# MBPO-SysID and its 2x variant (sysid_preset), ``"mbpo"`` (mbpo_<env>.yaml).
+
+
+def _size(num_steps: int, rollouts: int, updates: int, **own: Any) -> dict[str, Any]:
+  """One column of a row: its run size and its own values."""
+  return dict(num_steps=num_steps, effective_model_rollouts_per_step=rollouts,
+              num_sac_updates_per_step=updates, **own)
+
+
+def _small_task(shared: dict[str, Any], num_steps: int, rollouts: int, updates: int) -> dict[str, dict]:
+  """A small task's row (lazyrl.envs.small): one run size for every algorithm (mbrl-lib has no
+  SysID config for them), MBPO with upstream mbrl-lib's algorithm/mbpo.yaml
+  ``initial_exploration_steps`` of 5000, the value its mbpo_inv_pendulum / mbpo_pusher configs run
+  with (the paper's fork raised it to 10000 for its deep tasks; on reacher's 15000 steps that would
+  leave MBPO 5000 steps of its own)."""
+  size = _size(num_steps, rollouts, updates)
+  return {"all": shared, "lamps": dict(size, policy_exp_ratio=0.0), "sysid-paper": size,
+          "sysid-repo": size, "mbpo": dict(size, initial_exploration_steps=5000)}
+
+
+# The small tasks' shared values. inverted_pendulum and pusher: mbrl-lib 0.2.0's
+# conf/overrides/mbpo_inv_pendulum.yaml / mbpo_pusher.yaml (model: its gaussian_mlp_ensemble,
+# 7 x 4 x 200, our defaults), changed only where marked. inverted_double_pendulum and reacher have
+# no mbrl-lib MBPO config: they take the values of their closest relative, as marked.
+# inverted_pendulum: the yaml's fixed α = 0.3 without entropy tuning (its target entropy unused).
 _PENDULUM = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
                  sac_target_update_interval=1, sac_automatic_entropy_tuning=False, sac_alpha=0.3,
                  sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4, epoch_length=250,
@@ -253,65 +281,62 @@ _PENDULUM = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 
 _MANIPULATOR = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
                     sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
                     sac_target_entropy=-0.05, sac_hidden_size=256, sac_lr=3e-4)
-# Small tasks' (num_steps, rollouts, updates), the same for every algorithm (no mbrl-lib SysID config).
-_SMALL_RUNS = {"inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (20_000, 400, 10),
-               "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
-# Per env: values shared by every algorithm.
-_ENV = {
-    "halfcheetah": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
-                        sac_target_update_interval=1, sac_automatic_entropy_tuning=True,
-                        sac_target_entropy=-1.0, sac_hidden_size=512, sac_lr=3e-4),
-    "hopper": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 15),
-                   sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
-                   sac_target_entropy=1.0, sac_hidden_size=512, sac_lr=3e-4),
-    "walker2d": dict(patience=10, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
-                     sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
-                     sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4),
-    "ant": dict(patience=10, model_lr=3e-4, model_wd=5e-5, rollout_schedule=(20, 100, 1, 25),
-                sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
-                sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4),
-    "humanoid": dict(patience=10, model_lr=3e-4, model_wd=5e-5, rollout_schedule=(20, 300, 1, 25),
-                     sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
-                     sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4,
-                     expert_size=50_000, num_epochs_to_retain_sac_buffer=5),
-    "pointmaze": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
-                      sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
-                      sac_target_entropy=-0.05, sac_hidden_size=512, sac_lr=3e-4,
-                      epoch_length=800, episode_length=800, exploration_includes_initial=False,
-                      sac_policy="deterministic"),
-    # Small tasks (lazyrl.envs.small). inverted_pendulum and pusher: mbrl-lib 0.2.0's
-    # conf/overrides/mbpo_inv_pendulum.yaml / mbpo_pusher.yaml (model: its gaussian_mlp_ensemble,
-    # 7 x 4 x 200, our defaults), changed only where marked. inverted_double_pendulum and reacher
-    # have no mbrl-lib MBPO config: they take the values of their closest relative, as marked.
-    # inverted_pendulum: the yaml's fixed α = 0.3 without entropy tuning (its target entropy unused).
-    "inverted_pendulum": _PENDULUM,
+
+_ROWS = {
+    "halfcheetah": {
+        "all": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
+                    sac_target_update_interval=1, sac_automatic_entropy_tuning=True,
+                    sac_target_entropy=-1.0, sac_hidden_size=512, sac_lr=3e-4),
+        "lamps": _size(150_000, 400, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 20),
+        "sysid-repo": _size(150_000, 800, 20), "mbpo": _size(400_000, 400, 10)},
+    "hopper": {
+        "all": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 15),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
+                    sac_target_entropy=1.0, sac_hidden_size=512, sac_lr=3e-4),
+        "lamps": _size(150_000, 100, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 40),
+        "sysid-repo": _size(150_000, 800, 30), "mbpo": _size(125_000, 400, 40)},
+    "walker2d": {
+        "all": dict(patience=10, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
+                    sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4),
+        "lamps": _size(150_000, 400, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 20),
+        "sysid-repo": _size(150_000, 800, 30), "mbpo": _size(300_000, 400, 20)},
+    "ant": {
+        "all": dict(patience=10, model_lr=3e-4, model_wd=5e-5, rollout_schedule=(20, 100, 1, 25),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
+                    sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4),
+        "lamps": _size(150_000, 400, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 20),
+        "sysid-repo": _size(150_000, 400, 20), "mbpo": _size(300_000, 400, 20)},
+    "humanoid": {
+        "all": dict(patience=10, model_lr=3e-4, model_wd=5e-5, rollout_schedule=(20, 300, 1, 25),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
+                    sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4,
+                    expert_size=50_000, num_epochs_to_retain_sac_buffer=5),
+        "lamps": _size(150_000, 400, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 20),
+        "sysid-repo": _size(150_000, 1000, 40), "mbpo": _size(300_000, 400, 20)},
+    # MBPO on pointmaze uses the Gaussian policy and its own SAC values (docs/algorithm.md §1.2, M column).
+    "pointmaze": {
+        "all": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
+                    sac_target_entropy=-0.05, sac_hidden_size=512, sac_lr=3e-4,
+                    epoch_length=800, episode_length=800, exploration_includes_initial=False,
+                    sac_policy="deterministic"),
+        "lamps": _size(200_000, 400, 20, policy_exp_ratio=0.5), "sysid-paper": _size(100_000, 400, 20),
+        "sysid-repo": _size(100_000, 400, 20),
+        "mbpo": _size(400_000, 400, 10, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
+                      sac_target_update_interval=1, sac_target_entropy=-1.0, sac_policy="gaussian")},
+    # Small tasks: mbrl-lib's MBPO steps / rollouts / updates (inverted_pendulum 20000/400/10,
+    # pusher 20000/400/20); double pendulum as pendulum, reacher 15000 (mbrl-lib's pets_reacher
+    # num_steps) with pusher's 400/20.
+    "inverted_pendulum": _small_task(_PENDULUM, 20_000, 400, 10),
     # As inverted_pendulum (same cart-pole family, 1000-step episodes, a termination rule).
-    "inverted_double_pendulum": _PENDULUM,
+    "inverted_double_pendulum": _small_task(_PENDULUM, 20_000, 400, 10),
     # pusher: epoch_length 100 (mbrl-lib: 150 = its trial_length on its own pets_pusher env): one
     # epoch is one episode of gym's Pusher (100 steps, which Brax's pusher follows).
-    "pusher": dict(_MANIPULATOR, epoch_length=100, episode_length=100),
+    "pusher": _small_task(dict(_MANIPULATOR, epoch_length=100, episode_length=100), 20_000, 400, 20),
     # reacher: as pusher (manipulator, no termination); one epoch = one gym Reacher episode (50).
-    "reacher": dict(_MANIPULATOR, epoch_length=50, episode_length=50),
+    "reacher": _small_task(dict(_MANIPULATOR, epoch_length=50, episode_length=50), 15_000, 400, 20),
 }
-# Per (env, algo): (num_steps, effective_model_rollouts_per_step, num_sac_updates_per_step).
-_LAMPS = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 100, 20),
-          "walker2d": (150_000, 400, 20), "ant": (150_000, 400, 20),
-          "humanoid": (150_000, 400, 20), "pointmaze": (200_000, 400, 20),
-          # Small tasks: mbrl-lib's MBPO steps / rollouts / updates (inverted_pendulum 20000/400/10,
-          # pusher 20000/400/20); double pendulum as pendulum,
-          # reacher 15000 (mbrl-lib's pets_reacher num_steps) with pusher's 400/20.
-          **_SMALL_RUNS}
-_SYSID_PAPER = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 400, 40),
-                "walker2d": (150_000, 400, 20), "ant": (150_000, 400, 20),
-                "humanoid": (150_000, 400, 20), "pointmaze": (100_000, 400, 20), **_SMALL_RUNS}
-_SYSID_REPO = {"halfcheetah": (150_000, 800, 20), "hopper": (150_000, 800, 30),
-               "walker2d": (150_000, 800, 30), "ant": (150_000, 400, 20),
-               "humanoid": (150_000, 1000, 40), "pointmaze": (100_000, 400, 20),
-               # no checked-in sysid_<env>.yaml for the small tasks: the paper preset's values
-               **_SMALL_RUNS}
-_MBPO = {"halfcheetah": (400_000, 400, 10), "hopper": (125_000, 400, 40),
-         "walker2d": (300_000, 400, 20), "ant": (300_000, 400, 20),
-         "humanoid": (300_000, 400, 20), "pointmaze": (400_000, 400, 10), **_SMALL_RUNS}
 # Algorithm-level values (conf/algorithm/*.yaml).
 _ALGO = {
     "lamps": dict(num_eval_episodes=5, initial_exploration_steps=1000),
@@ -320,42 +345,36 @@ _ALGO = {
     "mbpo-sysid-2x": dict(num_eval_episodes=1, initial_exploration_steps=1000),
     "mbpo": dict(num_eval_episodes=1, initial_exploration_steps=10_000),
 }
+
+
+def _column(algo: str, sysid_preset: str) -> str:
+  if algo in ("lamps", "lamps-mm"):  # LAMPS-MM: LAMPS's presets (experimental, no paper values)
+    return "lamps"
+  return "mbpo" if algo == "mbpo" else f"sysid-{sysid_preset}"
+
+
+# PRESETS[(env, algo, sysid_preset)]: the field values of docs/algorithm.md §1.2 before user
+# overrides; ``sysid_preset`` selects the MBPO-SysIDs' column and leaves the other algorithms'
+# values alone. MBPO-SysID 2x's entries hold MBPO-SysID's counts: make_config doubles them after
+# the overrides (_DOUBLED_BY_2X).
+PRESETS: dict[tuple[str, str, str], dict[str, Any]] = {
+    (env, algo, sp): {**row["all"], **_ALGO[algo], **row[_column(algo, sp)]}
+    for env, row in _ROWS.items() for algo in ALGOS for sp in SYSID_PRESETS}
 # The counts MBPO-SysID (2x) doubles (docs/algorithm.md §1.6), in the presets and in overrides.
 _DOUBLED_BY_2X = ("effective_model_rollouts_per_step", "num_sac_updates_per_step")
-# MBPO on the small tasks: upstream mbrl-lib's algorithm/mbpo.yaml value of initial_exploration_steps,
-# the one its mbpo_inv_pendulum / mbpo_pusher configs run with (the paper's fork raised it to 10000
-# for its deep tasks; on reacher's 15000 steps that would leave MBPO 5000 steps of its own).
-_MBPO_SMALL_INITIAL_STEPS = 5000
-# MBPO on pointmaze uses the Gaussian policy and its own SAC values (docs/algorithm.md §1.2, M column).
-_MBPO_POINTMAZE = dict(model_wd=1e-5, rollout_schedule=(20, 150, 1, 1), sac_target_update_interval=1,
-                       sac_target_entropy=-1.0, sac_policy="gaussian")
 
 
 def preset(env: str, algo: str = "lamps", sysid_preset: str = "paper") -> dict[str, Any]:
-  """The docs/algorithm.md §1.2 field values of ``(env, algo)`` before user overrides (for
-  ``mbpo-sysid-2x`` MBPO-SysID's; :func:`make_config` doubles :data:`_DOUBLED_BY_2X` after them)."""
-  if env not in _ENV:
-    raise LazyRLError(f"no hyperparameter preset for env {env!r}; valid choices: {', '.join(_ENV)}")
+  """A copy of ``PRESETS[(env, algo, sysid_preset)]``, the docs/algorithm.md §1.2 field values
+  before user overrides (for ``mbpo-sysid-2x`` MBPO-SysID's; :func:`make_config` doubles
+  :data:`_DOUBLED_BY_2X` after them)."""
+  if env not in _ROWS:
+    raise LazyRLError(f"no hyperparameter preset for env {env!r}; valid choices: {', '.join(_ROWS)}")
   if algo not in ALGOS:
     raise LazyRLError(f"unknown algo {algo!r}; valid choices: {', '.join(ALGOS)}")
   if sysid_preset not in SYSID_PRESETS:
     raise LazyRLError(f"unknown sysid_preset {sysid_preset!r}; valid choices: {', '.join(SYSID_PRESETS)}")
-  values = dict(_ENV[env])
-  values.update(_ALGO[algo])
-  if algo in ("lamps", "lamps-mm"):  # LAMPS-MM: LAMPS's presets (experimental, no paper values)
-    steps, rollouts, updates = _LAMPS[env]
-    values["policy_exp_ratio"] = 0.5 if env == "pointmaze" else 0.0
-  elif algo == "mbpo":
-    steps, rollouts, updates = _MBPO[env]
-    if env in _SMALL_RUNS:
-      values["initial_exploration_steps"] = _MBPO_SMALL_INITIAL_STEPS
-    if env == "pointmaze":
-      values.update(_MBPO_POINTMAZE)
-  else:
-    steps, rollouts, updates = (_SYSID_PAPER if sysid_preset == "paper" else _SYSID_REPO)[env]
-  values.update(num_steps=steps, effective_model_rollouts_per_step=rollouts,
-                num_sac_updates_per_step=updates)
-  return values
+  return dict(PRESETS[(env, algo, sysid_preset)])
 
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Config)}
