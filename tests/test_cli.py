@@ -174,6 +174,22 @@ def test_launch_resume_runs(tmp_path):
     launch.resume_runs(str(tmp_path / "p"))
 
 
+def test_resume_runs_reads_records_from_before_actor_loss(tmp_path):
+  """A run folder whose ``config.json`` predates ``actor_loss`` resumes with the loss it trained
+  with: LAMPS's disadvantage loss, or the standard one where it recorded ``policy_exp_ratio > 1``."""
+  from lazyrl import config as cfg
+  from lazyrl.run import launch
+
+  for name, ratio in (("hopper-lamps", 0.0), ("hopper-lamps-standard", 2.0)):
+    old = cfg.make_config("hopper", "lamps").to_dict()
+    del old["actor_loss"]
+    (tmp_path / "p" / name).mkdir(parents=True)
+    (tmp_path / "p" / name / "config.json").write_text(
+        json.dumps({"config": dict(old, policy_exp_ratio=ratio), "seeds": [0]}))
+  got = launch.resume_runs(str(tmp_path / "p"))
+  assert got.configs == (cfg.make_config("hopper", "lamps"), cfg.make_config("hopper", "lamps", actor_loss="sac"))
+
+
 def test_one_argument_parser_for_the_scripts(capsys):
   """``lazyrl.run.cli.ArgumentParser``: ``PROG: error: MESSAGE``, one line, exit code 2; the
   scripts define no parser class of their own."""

@@ -63,6 +63,38 @@ def test_presets_are_one_table():
   assert cfg.preset("hopper", "mbpo-sysid", "repo")["num_sac_updates_per_step"] == 30
 
 
+def test_actor_loss_is_a_field():
+  """LAMPS and LAMPS-MM train the disadvantage actor loss, the MBPO family the standard one;
+  LAMPS may take the standard loss, the MBPO family only it; ``policy_exp_ratio`` is a probability."""
+  for algo in cfg.ALGOS:
+    want = "disadvantage" if algo in ("lamps", "lamps-mm") else "sac"
+    assert lazyrl.make_config("hopper", algo).actor_loss == want
+  assert lazyrl.make_config("hopper", "lamps", actor_loss="sac").actor_loss == "sac"
+  for overrides, algo, needle in [
+      (dict(actor_loss="pg"), "lamps", "actor_loss 'pg' is invalid; valid choices: disadvantage, sac"),
+      (dict(actor_loss="disadvantage"), "mbpo-sysid",
+       "actor_loss 'disadvantage' is LAMPS's (algo lamps, lamps-mm); for algo 'mbpo-sysid' the valid choice is: sac"),
+      (dict(policy_exp_ratio=2.0), "lamps",
+       "config field 'policy_exp_ratio' must be in [0, 1], got 2.0 (the standard SAC actor loss is actor_loss='sac')")]:
+    with pytest.raises(LazyRLError) as e:
+      lazyrl.make_config("hopper", algo, **overrides)
+    assert str(e.value) == needle
+
+
+@pytest.mark.parametrize("algo,ratio,loss,ratio_read", [
+    ("lamps", 0.0, "disadvantage", 0.0), ("lamps-mm", 0.5, "disadvantage", 0.5), ("lamps", 2.0, "sac", 0.0),
+    ("mbpo", 0.0, "sac", 0.0), ("mbpo-sysid-2x", 0.0, "sac", 0.0)])
+def test_records_from_before_actor_loss_read_as_they_trained(algo, ratio, loss, ratio_read):
+  """A record without ``actor_loss`` (written before the field existed): the loss it trained with,
+  ``policy_exp_ratio > 1`` being the original code's switch to the standard loss."""
+  old = lazyrl.make_config("pointmaze", algo).to_dict()
+  del old["actor_loss"]
+  old["policy_exp_ratio"] = ratio
+  c = cfg.config_from_dict(old)
+  assert (c.actor_loss, c.policy_exp_ratio) == (loss, ratio_read)
+  assert cfg.config_from_dict(c.to_dict()) == c
+
+
 def test_rollout_schedule_matches_spec():
   hopper, ant, humanoid = (lazyrl.make_config(e) for e in ("hopper", "ant", "humanoid"))
   assert hopper.rollout_length(0) == 1 and hopper.rollout_length(149) == 15

@@ -338,7 +338,7 @@ def test_fault_injection_wraps_the_piece_that_makes_the_quantity():
   metrics = {k: jnp.float32(1.0) for k in sac.UPDATE_METRICS} | {"eval_return": jnp.float32(2.0),
                                                                   "model_fits": jnp.float32(3.0)}
   pieces = mbrl.Components(
-      spec=None, env=None, networks=None, update=None, advantage=False,
+      spec=None, env=None, networks=None, update=None,
       fit=lambda state, key: (model, {"model_loss": jnp.float32(1.0), "model_train_epochs": jnp.float32(2.0)}),
       rollout=lambda state, model, start, key: start,  # what the rollouts would start from
       train=lambda state, progress_every: (state, metrics))

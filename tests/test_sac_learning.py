@@ -11,7 +11,8 @@ from lazyrl.engine.networks import Networks
 def test_sac_learns_to_drive_a_point_to_the_origin():
   """s' = clip(s + a/2, -1, 1), r = -s'^2, γ = 0.9: the optimal action pushes s towards 0."""
   cfg = lazyrl.make_config("halfcheetah", sac_hidden_size=64, sac_gamma=0.9, sac_lr=1e-3,
-                           sac_alpha=0.02, sac_automatic_entropy_tuning=False, sac_batch_size=128)
+                           sac_alpha=0.02, sac_automatic_entropy_tuning=False, sac_batch_size=128,
+                           actor_loss="sac")
   nets = Networks(1, 1, 64, deterministic=False)
   rng = np.random.default_rng(0)
   n = 4096
@@ -20,7 +21,7 @@ def test_sac_learns_to_drive_a_point_to_the_origin():
   s2 = np.clip(s + 0.5 * a, -1, 1)
   data = dict(obs=jnp.asarray(s), action=jnp.asarray(a), reward=jnp.asarray(-s2[:, 0] ** 2),
               next_obs=jnp.asarray(s2), done=jnp.zeros(n, bool))
-  update = sac.make_update(cfg, nets, advantage=False)
+  update = sac.make_update(cfg, nets)
 
   @jax.jit
   def train(state, key):

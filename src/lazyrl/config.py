@@ -23,6 +23,13 @@ Paper vs public code (docs/algorithm.md §1.2, Part 5), each behind a named fiel
 * ``model_train_interval``: env steps between model fits. ``None`` = the code's cadence:
   ``freq_train_model // 2`` for LAMPS / MBPO-SysID (8 fits per 1000-step epoch), ``freq_train_model``
   for MBPO (docs/algorithm.md §1.5 step 4, §1.6).
+
+``actor_loss`` names SAC's actor loss (docs/algorithm.md §1.4): ``"disadvantage"`` (LAMPS and
+LAMPS-MM) or ``"sac"`` (the standard loss: the MBPO family, or LAMPS's as the original code's
+``policy_exp_ratio > 1`` selected it). :func:`config_from_dict` reads a run record written before
+the field existed as that record trained: ``"sac"`` for the MBPO family and for a LAMPS record
+with ``policy_exp_ratio > 1`` (whose ratio, unused by that loss, reads as 0), else
+``"disadvantage"``.
 """
 from __future__ import annotations
 
@@ -40,6 +47,7 @@ from lazyrl.errors import LazyRLError
 ALGOS = ("lamps", "mbpo", "mbpo-sysid", "mbpo-sysid-2x", "lamps-mm")
 SAC_POLICIES = ("gaussian", "deterministic")
 ACTOR_STATE_SOURCES = ("mixture", "exploration", "policy_buffer")
+ACTOR_LOSSES = ("disadvantage", "sac")  # LAMPS's disadvantage loss, the standard SAC loss (docs/algorithm.md §1.4)
 MM_VALUE_SAMPLINGS = ("all", "one")  # LAMPS-MM: value functions evaluated per model minibatch
 SYSID_PRESETS = ("paper", "repo")
 # What ``check_finite`` watches inside the compiled epoch; bit i of the ``nonfinite`` metric is
@@ -87,8 +95,8 @@ class Config:
   exploration_includes_initial: bool = True  # |ν| = expert_size + exploration_to_model_buffer (maze: expert_size)
   initial_exploration_steps: int = 1000  # untrained learner, sampled actions, before epoch 0
   model_exp_ratio: float = 0.0          # P(rollout starts from ν) per model fit
-  policy_exp_ratio: float = 0.0         # LAMPS: P(actor batch from ν); > 1 means the standard SAC update
-  actor_state_source: str = "mixture"
+  policy_exp_ratio: float = 0.0         # disadvantage loss, mixture source: P(actor batch from ν)
+  actor_state_source: str = "mixture"   # where the disadvantage loss takes its states (ACTOR_STATE_SOURCES)
 
   # Dynamics-model ensemble (docs/algorithm.md §1.3).
   ensemble_size: int = 7
@@ -114,6 +122,7 @@ class Config:
   num_epochs_to_retain_sac_buffer: int = 1
 
   # SAC (docs/algorithm.md §1.4).
+  actor_loss: str = "disadvantage"      # ACTOR_LOSSES; "disadvantage" needs a LAMPS algo
   num_sac_updates_per_step: int = 20
   sac_updates_every_steps: int = 1
   real_data_ratio: float = 0.0          # P(an update's batch comes from D, not from the rollouts)
@@ -337,13 +346,13 @@ _ROWS = {
     # reacher: as pusher (manipulator, no termination); one epoch = one gym Reacher episode (50).
     "reacher": _small_task(dict(_MANIPULATOR, epoch_length=50, episode_length=50), 15_000, 400, 20),
 }
-# Algorithm-level values (conf/algorithm/*.yaml).
+# Algorithm-level values (conf/algorithm/*.yaml) and each algorithm's actor loss (docs/algorithm.md §1.6).
 _ALGO = {
-    "lamps": dict(num_eval_episodes=5, initial_exploration_steps=1000),
-    "lamps-mm": dict(num_eval_episodes=5, initial_exploration_steps=1000),
-    "mbpo-sysid": dict(num_eval_episodes=1, initial_exploration_steps=1000),
-    "mbpo-sysid-2x": dict(num_eval_episodes=1, initial_exploration_steps=1000),
-    "mbpo": dict(num_eval_episodes=1, initial_exploration_steps=10_000),
+    "lamps": dict(num_eval_episodes=5, initial_exploration_steps=1000, actor_loss="disadvantage"),
+    "lamps-mm": dict(num_eval_episodes=5, initial_exploration_steps=1000, actor_loss="disadvantage"),
+    "mbpo-sysid": dict(num_eval_episodes=1, initial_exploration_steps=1000, actor_loss="sac"),
+    "mbpo-sysid-2x": dict(num_eval_episodes=1, initial_exploration_steps=1000, actor_loss="sac"),
+    "mbpo": dict(num_eval_episodes=1, initial_exploration_steps=10_000, actor_loss="sac"),
 }
 
 
@@ -436,6 +445,10 @@ def validate(config: Config) -> Config:
        f"mm_value_sampling {c.mm_value_sampling!r} is invalid; valid choices: {', '.join(MM_VALUE_SAMPLINGS)}")
   need(c.actor_state_source in ACTOR_STATE_SOURCES,
        f"actor_state_source {c.actor_state_source!r} is invalid; valid choices: {', '.join(ACTOR_STATE_SOURCES)}")
+  need(c.actor_loss in ACTOR_LOSSES,
+       f"actor_loss {c.actor_loss!r} is invalid; valid choices: {', '.join(ACTOR_LOSSES)}")
+  need(c.actor_loss == "sac" or c.is_lamps,
+       f"actor_loss {c.actor_loss!r} is LAMPS's (algo lamps, lamps-mm); for algo {c.algo!r} the valid choice is: sac")
   positive = ["num_steps", "epoch_length", "episode_length", "num_eval_episodes", "ensemble_size",
               "num_elites", "model_hidden_size", "model_num_layers", "model_batch_size", "patience",
               "freq_train_model", "effective_model_rollouts_per_step", "num_epochs_to_retain_sac_buffer",
@@ -448,10 +461,13 @@ def validate(config: Config) -> Config:
     need(getattr(c, name) >= 0, f"config field {name!r} must be >= 0, got {getattr(c, name)!r}")
   for name in ("model_lr", "sac_lr"):
     need(getattr(c, name) > 0, f"config field {name!r} must be > 0, got {getattr(c, name)!r}")
-  for name in ("model_wd", "sac_alpha", "sac_tau", "improvement_threshold", "policy_exp_ratio", "mm_weight"):
+  for name in ("model_wd", "sac_alpha", "sac_tau", "improvement_threshold", "mm_weight"):
     need(getattr(c, name) >= 0, f"config field {name!r} must be >= 0, got {getattr(c, name)!r}")
   for name in ("model_exp_ratio", "real_data_ratio", "sac_gamma", "sac_tau"):
     need(0 <= getattr(c, name) <= 1, f"config field {name!r} must be in [0, 1], got {getattr(c, name)!r}")
+  need(0 <= c.policy_exp_ratio <= 1,
+       f"config field 'policy_exp_ratio' must be in [0, 1], got {c.policy_exp_ratio!r} "
+       f"(the standard SAC actor loss is actor_loss='sac')")
   need(0 <= c.validation_ratio < 1, f"validation_ratio must be in [0, 1), got {c.validation_ratio!r}")
   need(c.num_elites <= c.ensemble_size,
        f"num_elites ({c.num_elites}) must be <= ensemble_size ({c.ensemble_size})")
@@ -505,13 +521,24 @@ def make_config(env: str, algo: str = "lamps", **overrides: Any) -> Config:
 
 
 def config_from_dict(d: dict[str, Any]) -> Config:
-  """Rebuilds a config saved with :meth:`Config.to_dict` (e.g. a run's ``config.json``)."""
+  """Rebuilds a config saved with :meth:`Config.to_dict` (e.g. a run's ``config.json``).
+
+  A field the record lacks takes its default, but for ``actor_loss`` (a record written before the
+  field existed) the loss the record trained with: ``"sac"`` for the MBPO family and for a LAMPS
+  record with ``policy_exp_ratio > 1`` (the original code's switch to the standard loss; that
+  ratio, which the standard loss never reads, becomes 0), else ``"disadvantage"``.
+  """
   d = dict(d)
   unknown = sorted(set(d) - set(_FIELDS))
   if unknown:
     raise LazyRLError(f"unknown config field(s) {', '.join(unknown)} in saved config")
   env, algo = d.pop("env"), d.pop("algo", "lamps")
   values = {k: _coerce(k, v) for k, v in d.items()}
+  if "actor_loss" not in values:
+    old_switch = values.get("policy_exp_ratio", 0.0) > 1
+    values["actor_loss"] = "sac" if old_switch or algo not in ("lamps", "lamps-mm") else "disadvantage"
+    if old_switch:
+      values["policy_exp_ratio"] = 0.0
   return validate(Config(env=env, algo=algo, **values))
 
 

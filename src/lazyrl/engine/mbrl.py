@@ -86,7 +86,6 @@ class Components(NamedTuple):
   env: Any                   # the real (Brax) env
   networks: Networks         # SAC's actor and critic
   update: Callable           # one SAC update, ``sac.make_update``
-  advantage: bool            # the update's actor loss is LAMPS's disadvantage loss
   # The epoch's pieces, as lamps_step calls them (lazyrl.engine.faults may wrap them):
   fit: Callable              # (state, key) -> (model, fit metrics): :func:`_fit`
   rollout: Callable          # (state, model, start, key) -> (rollout buffer, finite): :func:`_rollout`
@@ -103,10 +102,9 @@ def components(config) -> Components:
     env = registry.make_env(config.env, config.backend, config.mjx_solver)
   networks = Networks(spec.observation_size, spec.action_size, config.sac_hidden_size,
                       config.deterministic_policy, action_scale=spec.action_scale)
-  advantage = config.is_lamps and config.policy_exp_ratio <= 1.0
-  update = sac.make_update(config, networks, advantage=advantage)
+  update = sac.make_update(config, networks)
   return faults.wrap(config, Components(
-      spec=spec, env=env, networks=networks, update=update, advantage=advantage,
+      spec=spec, env=env, networks=networks, update=update,
       fit=functools.partial(_fit, config), rollout=functools.partial(_rollout, config),
       train=functools.partial(_train, config)))
 
@@ -294,8 +292,8 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
 
 def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Transition, replay.Transition, jax.Array]:
   """One SAC update's data (docs/algorithm.md §1.4-1.5): the critic's batch (model rollouts, or D with
-  probability ``real_data_ratio``), the actor's batch (the same, or for LAMPS's disadvantage loss
-  the ``actor_state_source`` states) and the update's own key. ``benchmarks/floor.py`` times it."""
+  probability ``real_data_ratio``), the actor's batch (the critic's, or for the disadvantage actor
+  loss the ``actor_state_source`` states) and the update's own key. ``benchmarks/floor.py`` times it."""
   bsz = config.sac_batch_size
   k_model, k_real, k_use, k_actor, k_coin, k_nu, k_up = jax.random.split(key, 7)
   batch = replay.sample(state.rollouts, k_model, bsz)
@@ -303,7 +301,7 @@ def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Tr
     use_real = jax.random.uniform(k_use) < config.real_data_ratio
     batch = tree_where(use_real, replay.sample(state.model_data, k_real, bsz), batch)
   actor_batch = batch
-  if components(config).advantage:
+  if config.actor_loss == "disadvantage":
     source = config.actor_state_source
     if source == "exploration":
       actor_batch = replay.sample_rows(state.nu, k_nu, bsz)
@@ -316,7 +314,7 @@ def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Tr
 
 
 def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingState, Metrics]:
-  """Step 5: ``num_sac_updates_per_step`` updates (standard or disadvantage, docs/algorithm.md §1.4)."""
+  """Step 5: ``num_sac_updates_per_step`` updates (``actor_loss``, docs/algorithm.md §1.4)."""
   update = components(config).update
 
   def one(carry, key):

@@ -90,14 +90,16 @@ def polyak(target, params, tau):
   return jax.tree.map(lambda t, p: (1.0 - tau) * t + tau * p, target, params)
 
 
-def make_update(config, networks: Networks, advantage: bool) -> Callable:
+def make_update(config, networks: Networks) -> Callable:
   """Returns ``update(sac_state, model_batch, actor_batch, key) -> (sac_state, metrics)``, the
   metrics of :data:`UPDATE_METRICS` (losses, α after the step, the policy's entropy, the batch's mean
   reward).
 
-  ``advantage=True`` uses the LAMPS disadvantage actor loss on ``actor_batch`` (its states and
-  stored actions); otherwise the standard SAC actor loss on ``model_batch``'s states.
+  ``config.actor_loss``: ``"disadvantage"`` is LAMPS's disadvantage actor loss on ``actor_batch``
+  (its states and stored actions); ``"sac"`` the standard SAC actor loss on ``model_batch``'s
+  states (``actor_batch`` unused).
   """
+  advantage = config.actor_loss == "disadvantage"
   opt = make_optimizer(config)
   critic_grad = jax.value_and_grad(make_critic_loss(config, networks))
   actor_fn = (disadvantage.make_disadvantage_actor_loss(config, networks) if advantage
