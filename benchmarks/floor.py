@@ -104,21 +104,21 @@ def unit_functions(config):
     return model_fit.make_minibatch_step(config, extra)
 
   def sac_update(state, sac_state, key):
-    batch, actor_batch, k_up = mbrl.sac_batches(config, state, key)
-    return update(sac_state, batch, actor_batch, k_up)[0]
+    critic_batch, actor_batch, k_up = mbrl.sac_batches(config, state, key)
+    return update(sac_state, critic_batch, actor_batch, k_up)[0]
 
   opt = sac.make_optimizer(config)
   critic_grad = jax.grad(sac.make_critic_loss(config, networks))
 
   def sac_sample(state, acc, key):
-    batch, actor_batch, _ = mbrl.sac_batches(config, state, key)
-    return acc + sum(jnp.sum(x) for x in jax.tree.leaves((batch, actor_batch))
+    critic_batch, actor_batch, _ = mbrl.sac_batches(config, state, key)
+    return acc + sum(jnp.sum(x) for x in jax.tree.leaves((critic_batch, actor_batch))
                      if jnp.issubdtype(x.dtype, jnp.floating))
 
   def sac_critic(state, s, key):
-    batch, _, k_up = mbrl.sac_batches(config, state, key)
+    critic_batch, _, k_up = mbrl.sac_batches(config, state, key)
     k_critic, _ = jax.random.split(k_up)  # as sac.make_update splits it
-    g = critic_grad(s.critic_params, s.actor_params, s.target_critic_params, s.alpha, batch, k_critic)
+    g = critic_grad(s.critic_params, s.actor_params, s.target_critic_params, s.alpha, critic_batch, k_critic)
     u, o = opt.update(g, s.critic_opt_state, s.critic_params)
     return s.replace(critic_params=optax.apply_updates(s.critic_params, u), critic_opt_state=o)
 
@@ -263,7 +263,7 @@ def measure_units(config, states, reps: int = 5, units=None, log=sys.stderr) -> 
 def epoch_counts(config, metrics) -> dict[str, float]:
   """How many of each unit one epoch did, from its metrics (means over seeds)."""
   mean = lambda k: float(np.mean(np.asarray(metrics[k])))
-  fits = mean("model_fits") if "model_fits" in metrics else config.trains_per_epoch
+  fits = mean("model_fits") if "model_fits" in metrics else config.fits_per_epoch
   if "model_minibatches" in metrics:
     minibatches, model_epochs = mean("model_minibatches"), mean("model_epochs")
   else:  # older metrics: the last fit's epochs for every fit of the epoch (an over-estimate)

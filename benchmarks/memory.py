@@ -6,7 +6,7 @@
 
 Compiles ``runner.epoch_seeds`` on abstract states (``jax.eval_shape``: nothing is allocated) and
 prints ``compiled.memory_analysis()``: argument (state) bytes and temporary bytes, plus the number
-of ``copy`` ops in the optimized HLO whose shape holds the SAC buffer's row count (whole-buffer
+of ``copy`` ops in the optimized HLO whose shape holds the rollout buffer's row count (whole-buffer
 copies; see benchmarks/README.md, "Memory"). Compile time only: runs on any backend.
 """
 from __future__ import annotations
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
   copies = sum(1 for line in compiled.as_text().split("\n")
                if f",{rows}" in line and " copy(" in line)
   gb = 1e9
-  print(f"{args.env} {args.algo} {args.seeds} seeds: state {_bytes(states) / gb:.2f} GB (SAC buffer "
+  print(f"{args.env} {args.algo} {args.seeds} seeds: state {_bytes(states) / gb:.2f} GB (rollout buffer "
         f"{_bytes(states.rollouts.data) / gb:.2f} GB, {rows} rows); arguments "
         f"{m.argument_size_in_bytes / gb:.2f} GB, temporaries {m.temp_size_in_bytes / gb:.2f} GB; "
         f"whole-buffer copy ops {copies}; commit {common.commit()}")

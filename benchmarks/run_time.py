@@ -74,7 +74,7 @@ def at_epoch(config, states, epoch: int):
   md, rd = states.model_data, states.real_data
   d_rows = rows_at(config, int(md.size[0]), 1 + int(config.uses_exploration), epoch, md.data["obs"].shape[1])
   r_rows = rows_at(config, int(rd.size[0]), 1, epoch, rd.data["obs"].shape[1])
-  rollout_rows = 0 if epoch == 0 else config.sac_buffer_capacity(config.rollout_length(epoch - 1))
+  rollout_rows = 0 if epoch == 0 else config.rollout_buffer_capacity(config.rollout_length(epoch - 1))
   ro = states.rollouts.replace(capacity=jnp.full_like(states.rollouts.capacity, max(rollout_rows, 1)))
   return states.replace(
       model_data=ring(md, d_rows), real_data=ring(rd, r_rows),

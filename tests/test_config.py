@@ -107,7 +107,7 @@ def test_rollout_schedule_matches_spec():
       x = e + 1
       ref = lo_l if x <= lo_e else lo_l + min(1, (x - lo_e) / (hi_e - lo_e)) * (hi_l - lo_l)
       assert c.rollout_length(e) == int(ref + 1e-9)
-  assert ant.max_sac_buffer_capacity == 25 * 100_000 * 4
+  assert ant.max_rollout_buffer_capacity == 25 * 100_000 * 4
 
 
 def test_config_is_hashable_and_equal():

@@ -69,9 +69,11 @@ def test_metrics_and_counts(lamps_cfg):
   assert float(m["env_steps"]) == 20 and float(m["nonfinite"]) == 0 and float(m["sac_updates"]) > 0
   # per real step: 1 on-policy + 1 ν sample into D, 1 into the real data
   assert int(state.model_data.size) == 20 + 2 * 20 and int(state.real_data.size) == 10 + 20
-  # fits every 5 steps (freq_train_model / 2): 4 rollout batches of 40, but the SAC buffer holds
-  # rollout_length x batch x trains_per_epoch (= ceil(20 / 10)) = 80, half an epoch (docs/algorithm.md §1.5 note)
-  assert lamps_cfg.sac_buffer_capacity(1) == 80 and float(m["sac_buffer_size"]) == 80
+  # fits every 5 steps (freq_train_model / 2): 4 rollout batches of 40, but the rollout buffer holds
+  # rollout_length x batch x rollout_batches_retained_per_epoch (= ceil(20 / 10)) = 80, half an epoch
+  # (docs/algorithm.md §1.5 note)
+  assert lamps_cfg.fits_per_epoch == 4 and lamps_cfg.rollout_batches_retained_per_epoch == 2
+  assert lamps_cfg.rollout_buffer_capacity(1) == 80 and float(m["sac_buffer_size"]) == 80
   assert float(m["sac_updates"]) == (20 - 4) * 2
   assert float(m["rollout_length"]) == 1.0
   state, m = single_step(lamps_cfg, state)
@@ -83,7 +85,7 @@ def test_epoch_is_traced_once():
   cfg = tiny_config("pointmaze", "lamps", sac_tau=0.01)  # a config no other test compiles
   state = single_init(cfg, jax.random.key(0), ex)
   with counting_traces() as traces:
-    for _ in range(4):  # the rollout length and SAC buffer capacity change across these epochs
+    for _ in range(4):  # the rollout length and rollout buffer capacity change across these epochs
       state, m = single_step(cfg, state)
   assert traces["lamps_step"] == 1, traces
   assert float(m["rollout_length"]) == 3.0

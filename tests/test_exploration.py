@@ -210,7 +210,7 @@ def test_load_into_init(env, tmp_path):
   ex = by_name.load_exploration(str(path), env=env)
   config = lazyrl.make_config(env, algo="lamps")
   state = lazyrl.init(config, jax.random.key(0), ex)
-  # the first rows of ν went into the model buffer, the initial real steps into both buffers
+  # the first rows of ν went into the model data D, the initial real steps into D and the real data
   m, steps = config.exploration_to_model_buffer, config.initial_exploration_steps
   assert int(state.model_data.size) == m + steps and int(state.real_data.size) == steps
   np.testing.assert_array_equal(np.asarray(state.model_data.data["obs"][steps:steps + m]), np.asarray(ex.observations[:m]))

@@ -61,7 +61,7 @@ def test_mm_weight_zero_is_lamps_and_diagnostics_change_nothing():
 
 
 def test_lamps_mm_epochs_ring_and_one_trace():
-  """Two epochs (the rollout length and SAC buffer capacity change between them): one trace."""
+  """Two epochs (the rollout length and rollout buffer capacity change between them): one trace."""
   cfg = tiny_config(ENV, "lamps-mm", mm_num_values=2, pdam_action_samples=2)
   state = single_init(cfg, jax.random.key(3), exploration(ENV))  # the seed of _run
   assert not bool(state.mm_values.filled.any())

@@ -57,7 +57,7 @@ def test_per_seed_init_is_each_seeds_init_on_its_own_dataset():
     alone = runner.init_seeds(config, keys[i:i + 1], ds[i])
     for a, b in zip(host_leaves(jax.tree.map(lambda x: x[i], both)), host_leaves(jax.tree.map(lambda x: x[0], alone))):
       np.testing.assert_array_equal(a, b)
-  # the datasets differ, so do the seeds' model buffers
+  # the datasets differ, so do the seeds' model data D
   rows = [np.asarray(x) for x in jax.tree.leaves(both.model_data)]
   assert any(not np.array_equal(r[0], r[1]) for r in rows if r.ndim > 1)
 

@@ -84,7 +84,7 @@ class Config:
   sysid_preset: str = "paper"
 
   # Run length and the real environment.
-  num_steps: int = 150_000              # real env steps of the whole run (replay capacity too)
+  num_steps: int = 150_000              # real env steps of the whole run (model_data's and real_data's capacity too)
   epoch_length: int = 1000              # real env steps per lamps_step call
   episode_length: int = 1000            # time limit of the real env (truncation, not termination)
   num_eval_episodes: int = 5            # mean-action episodes at the end of each epoch
@@ -207,8 +207,18 @@ class Config:
     return self.effective_model_rollouts_per_step * self.freq_train_model
 
   @property
-  def trains_per_epoch(self) -> int:
+  def rollout_batches_retained_per_epoch(self) -> int:
+    """mbrl-lib's ``trains_per_epoch``, ``ceil(epoch_length / freq_train_model)``: the rollout
+    batches the rollout buffer holds per retained epoch (:meth:`rollout_buffer_capacity`). Not
+    the number of fits: LAMPS and MBPO-SysID fit every ``freq_train_model // 2`` steps, 8 times in
+    a 1000-step epoch where this is 4 (:attr:`fits_per_epoch`)."""
     return math.ceil(self.epoch_length / self.freq_train_model)
+
+  @property
+  def fits_per_epoch(self) -> int:
+    """Model fits (each followed by one rollout batch) in an epoch: ``epoch_length // train_interval``,
+    exactly when the interval divides the epoch; otherwise an epoch fits this many times or once more."""
+    return self.epoch_length // self.train_interval
 
   @property
   def deterministic_policy(self) -> bool:
@@ -227,18 +237,21 @@ class Config:
   def max_rollout_length(self) -> int:
     return int(np.max(rollout_length_at(self.rollout_schedule, np.arange(self.num_epochs))))
 
-  def sac_buffer_capacity(self, rollout_length: int) -> int:
-    """mbrl-lib's model-buffer capacity for a rollout length (docs/algorithm.md §1.5, epoch start): the rows of
-    model rollouts kept (``TrainingState.rollouts``); an int, or int32 for a traced length."""
-    return (rollout_length * self.rollout_batch_size * self.trains_per_epoch
+  def rollout_buffer_capacity(self, rollout_length: int) -> int:
+    """mbrl-lib's capacity of the rollout buffer (its SAC buffer) for a rollout length
+    (docs/algorithm.md §1.5, epoch start): the rows of model rollouts kept
+    (``TrainingState.rollouts``); an int, or int32 for a traced length."""
+    return (rollout_length * self.rollout_batch_size * self.rollout_batches_retained_per_epoch
             * self.num_epochs_to_retain_sac_buffer)
 
   @property
-  def max_sac_buffer_capacity(self) -> int:
-    return self.sac_buffer_capacity(self.max_rollout_length)
+  def max_rollout_buffer_capacity(self) -> int:
+    """The rollout buffer's storage: its capacity at the longest rollout length of the run."""
+    return self.rollout_buffer_capacity(self.max_rollout_length)
 
   @property
-  def replay_capacity(self) -> int:
+  def model_data_capacity(self) -> int:
+    """Rows of the model's training data D (``TrainingState.model_data``), a FIFO ring: ``num_steps``."""
     return self.num_steps
 
   @property
@@ -490,7 +503,9 @@ def validate(config: Config) -> Config:
   need(c.rollout_batch_size % c.num_elites == 0,
        f"the rollout batch (effective_model_rollouts_per_step x freq_train_model = {c.rollout_batch_size}) "
        f"must be divisible by num_elites ({c.num_elites})")
-  need(c.sac_buffer_capacity(1) >= c.rollout_batch_size, "the model (SAC) buffer must hold one rollout batch")
+  need(c.rollout_buffer_capacity(1) >= c.rollout_batch_size,
+       f"the rollout buffer ({c.rollout_buffer_capacity(1)} rows at rollout length 1) must hold one "
+       f"rollout batch ({c.rollout_batch_size} rows)")
   return c
 
 

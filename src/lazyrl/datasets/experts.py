@@ -481,7 +481,7 @@ def make_dataset(expert: Expert, samples: int | None = None, seed: int = DEFAULT
                           mjx_solver=mjx_solver)
   ev = expert.evaluation
   spec = registry.get_env_spec(expert.env)
-  initial = make_config(expert.env).exploration_to_model_buffer  # rows that also go to the model buffer
+  initial = make_config(expert.env).exploration_to_model_buffer  # rows that also go to the model data D
   meta = dict(
       env=expert.env, observation_layout=spec.observation_layout, backend=backend, mjx_solver=mjx_solver,
       source=f"expert:{expert.env}:{expert.checksum[:12]}", policy="stochastic (sampled actions)",

@@ -10,8 +10,8 @@ algo                rollout start states             actor update               
 ==================  ===============================  ===========================  ==============
 lamps               model-training data (½ν+½D)      disadvantage loss on         model data,
                                                      ``actor_state_source``       rollout starts
-mbpo-sysid(-2x)     learner's real states only       standard SAC on model data   model data
-mbpo                model-training data (real)       standard SAC on model data   nothing
+mbpo-sysid(-2x)     learner's real states only       standard SAC on rollouts     model data
+mbpo                model-training data (real)       standard SAC on rollouts     nothing
 ==================  ===============================  ===========================  ==============
 
 Three buffers (:class:`TrainingState`): ``model_data`` (the model's training data D),
@@ -184,10 +184,10 @@ def init(config, key: jax.Array, exploration: Exploration | None = None) -> Trai
   tspec = replay.transition_spec(c.spec.observation_size, c.spec.action_size)
   sac_state = sac.init_sac(config, c.networks, k_sac)
   model = model_fit.init_model(config, k_model, c.spec.observation_size, c.spec.action_size)
-  model_data = replay.init(config.replay_capacity, tspec)
+  model_data = replay.init(config.model_data_capacity, tspec)
   real_data = replay.init(config.num_steps, tspec)
-  rollout_data = replay.init(config.max_sac_buffer_capacity, tspec,
-                             capacity=config.sac_buffer_capacity(config.rollout_length(0)))
+  rollout_data = replay.init(config.max_rollout_buffer_capacity, tspec,
+                             capacity=config.rollout_buffer_capacity(config.rollout_length(0)))
   # A placeholder of the env state's structure: the first env_step resets it (one MJX reset in
   # the compiled init instead of two).
   env_state = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype),
@@ -296,11 +296,11 @@ def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Tr
   loss the ``actor_state_source`` states) and the update's own key. ``benchmarks/floor.py`` times it."""
   bsz = config.sac_batch_size
   k_model, k_real, k_use, k_actor, k_coin, k_nu, k_up = jax.random.split(key, 7)
-  batch = replay.sample(state.rollouts, k_model, bsz)
+  critic_batch = replay.sample(state.rollouts, k_model, bsz)
   if config.real_data_ratio > 0:
     use_real = jax.random.uniform(k_use) < config.real_data_ratio
-    batch = tree_where(use_real, replay.sample(state.model_data, k_real, bsz), batch)
-  actor_batch = batch
+    critic_batch = tree_where(use_real, replay.sample(state.model_data, k_real, bsz), critic_batch)
+  actor_batch = critic_batch
   if config.actor_loss == "disadvantage":
     source = config.actor_state_source
     if source == "exploration":
@@ -310,7 +310,7 @@ def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Tr
       if source == "mixture" and config.policy_exp_ratio > 0:
         use_nu = jax.random.uniform(k_coin) < config.policy_exp_ratio
         actor_batch = tree_where(use_nu, replay.sample_rows(state.nu, k_nu, bsz), actor_batch)
-  return batch, actor_batch, k_up
+  return critic_batch, actor_batch, k_up
 
 
 def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingState, Metrics]:
@@ -319,8 +319,8 @@ def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingSt
 
   def one(carry, key):
     s, acc = carry
-    batch, actor_batch, k_up = sac_batches(config, state, key)
-    s, m = update(s, batch, actor_batch, k_up)
+    critic_batch, actor_batch, k_up = sac_batches(config, state, key)
+    s, m = update(s, critic_batch, actor_batch, k_up)
     acc = {k: acc[k] + m[k] for k in SAC_METRICS} | {"alpha": m["alpha"], "updates": acc["updates"] + 1}
     return (s, acc), None
 
@@ -340,7 +340,7 @@ def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingSt
 
 def _begin_epoch(config, state: TrainingState) -> TrainingState:
   """Epoch start: size the rollout buffer for this epoch's rollout length; reset the real env."""
-  capacity = config.sac_buffer_capacity(rollouts.rollout_length(config, state.epoch))
+  capacity = config.rollout_buffer_capacity(rollouts.rollout_length(config, state.epoch))
   lo_len, hi_len = config.rollout_schedule[2:]
   # resize() is scalar-only unless the capacity can shrink (a decreasing schedule): no maybe(), whose
   # batched predicate would make vmap select over (copy) the whole buffer.

@@ -1,7 +1,7 @@
 """Fixed-shape FIFO ring buffers as pytrees (mbrl-lib's ``ReplayBuffer``, docs/algorithm.md §1.5).
 
 A :class:`Ring` owns ``storage`` rows of every field but uses only its first ``capacity`` rows
-(``capacity`` is a traced value, so the model buffer can grow with the rollout length, docs/algorithm.md §1.5
+(``capacity`` is a traced value, so the rollout buffer can grow with the rollout length, docs/algorithm.md §1.5
 "epoch start", without changing shapes). Rows ``[0, size)`` hold data; new rows go to ``ptr`` and
 wrap around at ``capacity``, overwriting the oldest. All functions are pure and vmappable.
 """

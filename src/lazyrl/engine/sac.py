@@ -91,12 +91,13 @@ def polyak(target, params, tau):
 
 
 def make_update(config, networks: Networks) -> Callable:
-  """Returns ``update(sac_state, model_batch, actor_batch, key) -> (sac_state, metrics)``, the
-  metrics of :data:`UPDATE_METRICS` (losses, α after the step, the policy's entropy, the batch's mean
-  reward).
+  """Returns ``update(sac_state, critic_batch, actor_batch, key) -> (sac_state, metrics)``, the
+  metrics of :data:`UPDATE_METRICS` (losses, α after the step, the policy's entropy, the critic
+  batch's mean reward).
 
+  The critic trains on ``critic_batch`` (model rollouts, or real data D with ``real_data_ratio``).
   ``config.actor_loss``: ``"disadvantage"`` is LAMPS's disadvantage actor loss on ``actor_batch``
-  (its states and stored actions); ``"sac"`` the standard SAC actor loss on ``model_batch``'s
+  (its states and stored actions); ``"sac"`` the standard SAC actor loss on ``critic_batch``'s
   states (``actor_batch`` unused).
   """
   advantage = config.actor_loss == "disadvantage"
@@ -108,14 +109,14 @@ def make_update(config, networks: Networks) -> Callable:
   alpha_grad = jax.value_and_grad(make_alpha_loss(config))
   tune = config.sac_automatic_entropy_tuning and not config.deterministic_policy
 
-  def update(s: SACState, model_batch, actor_batch, key):
+  def update(s: SACState, critic_batch, actor_batch, key):
     k_critic, k_actor = jax.random.split(key)
     c_loss, c_grads = critic_grad(s.critic_params, s.actor_params, s.target_critic_params, s.alpha,
-                                  model_batch, k_critic)
+                                  critic_batch, k_critic)
     c_updates, critic_opt_state = opt.update(c_grads, s.critic_opt_state, s.critic_params)
     critic_params = optax.apply_updates(s.critic_params, c_updates)
 
-    batch = actor_batch if advantage else model_batch
+    batch = actor_batch if advantage else critic_batch
     (a_loss, logp), a_grads = actor_grad(s.actor_params, critic_params, s.target_critic_params,
                                          s.alpha, batch, k_actor)
     if config.sac_update_actor:
@@ -140,7 +141,7 @@ def make_update(config, networks: Networks) -> Callable:
                    log_alpha=log_alpha, alpha_opt_state=alpha_opt_state, alpha=alpha,
                    updates=s.updates + 1)
     metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "alpha_loss": al_loss, "alpha": alpha,
-               "entropy": -jnp.mean(logp), "batch_reward": jnp.mean(model_batch["reward"])}
+               "entropy": -jnp.mean(logp), "batch_reward": jnp.mean(critic_batch["reward"])}
     return new, metrics
 
   return update
