@@ -23,6 +23,13 @@ Paper vs public code (docs/algorithm.md §1.2, Part 5), each behind a named fiel
 * ``model_train_interval``: env steps between model fits. ``None`` = the code's cadence:
   ``freq_train_model // 2`` for LAMPS / MBPO-SysID (8 fits per 1000-step epoch), ``freq_train_model``
   for MBPO (docs/algorithm.md §1.5 step 4, §1.6).
+
+``actor_loss`` names SAC's actor loss (docs/algorithm.md §1.4): ``"disadvantage"`` (LAMPS and
+LAMPS-MM) or ``"sac"`` (the standard loss: the MBPO family, or LAMPS's as the original code's
+``policy_exp_ratio > 1`` selected it). :func:`config_from_dict` reads a run record written before
+the field existed as that record trained: ``"sac"`` for the MBPO family and for a LAMPS record
+with ``policy_exp_ratio > 1`` (whose ratio, unused by that loss, reads as 0), else
+``"disadvantage"``.
 """
 from __future__ import annotations
 
@@ -40,6 +47,7 @@ from lazyrl.errors import LazyRLError
 ALGOS = ("lamps", "mbpo", "mbpo-sysid", "mbpo-sysid-2x", "lamps-mm")
 SAC_POLICIES = ("gaussian", "deterministic")
 ACTOR_STATE_SOURCES = ("mixture", "exploration", "policy_buffer")
+ACTOR_LOSSES = ("disadvantage", "sac")  # LAMPS's disadvantage loss, the standard SAC loss (docs/algorithm.md §1.4)
 MM_VALUE_SAMPLINGS = ("all", "one")  # LAMPS-MM: value functions evaluated per model minibatch
 SYSID_PRESETS = ("paper", "repo")
 # What ``check_finite`` watches inside the compiled epoch; bit i of the ``nonfinite`` metric is
@@ -76,7 +84,7 @@ class Config:
   sysid_preset: str = "paper"
 
   # Run length and the real environment.
-  num_steps: int = 150_000              # real env steps of the whole run (replay capacity too)
+  num_steps: int = 150_000              # real env steps of the whole run (model_data's and real_data's capacity too)
   epoch_length: int = 1000              # real env steps per lamps_step call
   episode_length: int = 1000            # time limit of the real env (truncation, not termination)
   num_eval_episodes: int = 5            # mean-action episodes at the end of each epoch
@@ -87,8 +95,8 @@ class Config:
   exploration_includes_initial: bool = True  # |ν| = expert_size + exploration_to_model_buffer (maze: expert_size)
   initial_exploration_steps: int = 1000  # untrained learner, sampled actions, before epoch 0
   model_exp_ratio: float = 0.0          # P(rollout starts from ν) per model fit
-  policy_exp_ratio: float = 0.0         # LAMPS: P(actor batch from ν); > 1 means the standard SAC update
-  actor_state_source: str = "mixture"
+  policy_exp_ratio: float = 0.0         # disadvantage loss, mixture source: P(actor batch from ν)
+  actor_state_source: str = "mixture"   # where the disadvantage loss takes its states (ACTOR_STATE_SOURCES)
 
   # Dynamics-model ensemble (docs/algorithm.md §1.3).
   ensemble_size: int = 7
@@ -114,6 +122,7 @@ class Config:
   num_epochs_to_retain_sac_buffer: int = 1
 
   # SAC (docs/algorithm.md §1.4).
+  actor_loss: str = "disadvantage"      # ACTOR_LOSSES; "disadvantage" needs a LAMPS algo
   num_sac_updates_per_step: int = 20
   sac_updates_every_steps: int = 1
   real_data_ratio: float = 0.0          # P(an update's batch comes from D, not from the rollouts)
@@ -198,8 +207,18 @@ class Config:
     return self.effective_model_rollouts_per_step * self.freq_train_model
 
   @property
-  def trains_per_epoch(self) -> int:
+  def rollout_batches_retained_per_epoch(self) -> int:
+    """mbrl-lib's ``trains_per_epoch``, ``ceil(epoch_length / freq_train_model)``: the rollout
+    batches the rollout buffer holds per retained epoch (:meth:`rollout_buffer_capacity`). Not
+    the number of fits: LAMPS and MBPO-SysID fit every ``freq_train_model // 2`` steps, 8 times in
+    a 1000-step epoch where this is 4 (:attr:`fits_per_epoch`)."""
     return math.ceil(self.epoch_length / self.freq_train_model)
+
+  @property
+  def fits_per_epoch(self) -> int:
+    """Model fits (each followed by one rollout batch) in an epoch: ``epoch_length // train_interval``,
+    exactly when the interval divides the epoch; otherwise an epoch fits this many times or once more."""
+    return self.epoch_length // self.train_interval
 
   @property
   def deterministic_policy(self) -> bool:
@@ -218,18 +237,21 @@ class Config:
   def max_rollout_length(self) -> int:
     return int(np.max(rollout_length_at(self.rollout_schedule, np.arange(self.num_epochs))))
 
-  def sac_buffer_capacity(self, rollout_length: int) -> int:
-    """mbrl-lib's model-buffer capacity for a rollout length (docs/algorithm.md §1.5, epoch start): the rows of
-    model rollouts kept (``TrainingState.rollouts``); an int, or int32 for a traced length."""
-    return (rollout_length * self.rollout_batch_size * self.trains_per_epoch
+  def rollout_buffer_capacity(self, rollout_length: int) -> int:
+    """mbrl-lib's capacity of the rollout buffer (its SAC buffer) for a rollout length
+    (docs/algorithm.md §1.5, epoch start): the rows of model rollouts kept
+    (``TrainingState.rollouts``); an int, or int32 for a traced length."""
+    return (rollout_length * self.rollout_batch_size * self.rollout_batches_retained_per_epoch
             * self.num_epochs_to_retain_sac_buffer)
 
   @property
-  def max_sac_buffer_capacity(self) -> int:
-    return self.sac_buffer_capacity(self.max_rollout_length)
+  def max_rollout_buffer_capacity(self) -> int:
+    """The rollout buffer's storage: its capacity at the longest rollout length of the run."""
+    return self.rollout_buffer_capacity(self.max_rollout_length)
 
   @property
-  def replay_capacity(self) -> int:
+  def model_data_capacity(self) -> int:
+    """Rows of the model's training data D (``TrainingState.model_data``), a FIFO ring: ``num_steps``."""
     return self.num_steps
 
   @property
@@ -245,7 +267,35 @@ class Config:
 
 
 # ---- presets (docs/algorithm.md §1.2) --------------------------------------------------------------------
-# The small tasks' shared rows (lazyrl.envs.small; see _ENV below for their provenance).
+# One row per env: ``"all"``, the values every algorithm shares, then one column per preset of
+# docs/algorithm.md §1.2 with its run size (num_steps, effective_model_rollouts_per_step,
+# num_sac_updates_per_step) and its own values: ``"lamps"`` (lambs_<env>.yaml; LAMPS and
+# LAMPS-MM), ``"sysid-paper"`` (the paper's Appendix) and ``"sysid-repo"`` (sysid_<env>.yaml) for
+# MBPO-SysID and its 2x variant (sysid_preset), ``"mbpo"`` (mbpo_<env>.yaml).
+
+
+def _size(num_steps: int, rollouts: int, updates: int, **own: Any) -> dict[str, Any]:
+  """One column of a row: its run size and its own values."""
+  return dict(num_steps=num_steps, effective_model_rollouts_per_step=rollouts,
+              num_sac_updates_per_step=updates, **own)
+
+
+def _small_task(shared: dict[str, Any], num_steps: int, rollouts: int, updates: int) -> dict[str, dict]:
+  """A small task's row (lazyrl.envs.small): one run size for every algorithm (mbrl-lib has no
+  SysID config for them), MBPO with upstream mbrl-lib's algorithm/mbpo.yaml
+  ``initial_exploration_steps`` of 5000, the value its mbpo_inv_pendulum / mbpo_pusher configs run
+  with (the paper's fork raised it to 10000 for its deep tasks; on reacher's 15000 steps that would
+  leave MBPO 5000 steps of its own)."""
+  size = _size(num_steps, rollouts, updates)
+  return {"all": shared, "lamps": dict(size, policy_exp_ratio=0.0), "sysid-paper": size,
+          "sysid-repo": size, "mbpo": dict(size, initial_exploration_steps=5000)}
+
+
+# The small tasks' shared values. inverted_pendulum and pusher: mbrl-lib 0.2.0's
+# conf/overrides/mbpo_inv_pendulum.yaml / mbpo_pusher.yaml (model: its gaussian_mlp_ensemble,
+# 7 x 4 x 200, our defaults), changed only where marked. inverted_double_pendulum and reacher have
+# no mbrl-lib MBPO config: they take the values of their closest relative, as marked.
+# inverted_pendulum: the yaml's fixed α = 0.3 without entropy tuning (its target entropy unused).
 _PENDULUM = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
                  sac_target_update_interval=1, sac_automatic_entropy_tuning=False, sac_alpha=0.3,
                  sac_target_entropy=-1.0, sac_hidden_size=256, sac_lr=3e-4, epoch_length=250,
@@ -253,109 +303,100 @@ _PENDULUM = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 
 _MANIPULATOR = dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
                     sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
                     sac_target_entropy=-0.05, sac_hidden_size=256, sac_lr=3e-4)
-# Small tasks' (num_steps, rollouts, updates), the same for every algorithm (no mbrl-lib SysID config).
-_SMALL_RUNS = {"inverted_pendulum": (20_000, 400, 10), "inverted_double_pendulum": (20_000, 400, 10),
-               "reacher": (15_000, 400, 20), "pusher": (20_000, 400, 20)}
-# Per env: values shared by every algorithm.
-_ENV = {
-    "halfcheetah": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
-                        sac_target_update_interval=1, sac_automatic_entropy_tuning=True,
-                        sac_target_entropy=-1.0, sac_hidden_size=512, sac_lr=3e-4),
-    "hopper": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 15),
-                   sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
-                   sac_target_entropy=1.0, sac_hidden_size=512, sac_lr=3e-4),
-    "walker2d": dict(patience=10, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
-                     sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
-                     sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4),
-    "ant": dict(patience=10, model_lr=3e-4, model_wd=5e-5, rollout_schedule=(20, 100, 1, 25),
-                sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
-                sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4),
-    "humanoid": dict(patience=10, model_lr=3e-4, model_wd=5e-5, rollout_schedule=(20, 300, 1, 25),
-                     sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
-                     sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4,
-                     expert_size=50_000, num_epochs_to_retain_sac_buffer=5),
-    "pointmaze": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
-                      sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
-                      sac_target_entropy=-0.05, sac_hidden_size=512, sac_lr=3e-4,
-                      epoch_length=800, episode_length=800, exploration_includes_initial=False,
-                      sac_policy="deterministic"),
-    # Small tasks (lazyrl.envs.small). inverted_pendulum and pusher: mbrl-lib 0.2.0's
-    # conf/overrides/mbpo_inv_pendulum.yaml / mbpo_pusher.yaml (model: its gaussian_mlp_ensemble,
-    # 7 x 4 x 200, our defaults), changed only where marked. inverted_double_pendulum and reacher
-    # have no mbrl-lib MBPO config: they take the values of their closest relative, as marked.
-    # inverted_pendulum: the yaml's fixed α = 0.3 without entropy tuning (its target entropy unused).
-    "inverted_pendulum": _PENDULUM,
+
+_ROWS = {
+    "halfcheetah": {
+        "all": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
+                    sac_target_update_interval=1, sac_automatic_entropy_tuning=True,
+                    sac_target_entropy=-1.0, sac_hidden_size=512, sac_lr=3e-4),
+        "lamps": _size(150_000, 400, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 20),
+        "sysid-repo": _size(150_000, 800, 20), "mbpo": _size(400_000, 400, 10)},
+    "hopper": {
+        "all": dict(patience=5, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 15),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
+                    sac_target_entropy=1.0, sac_hidden_size=512, sac_lr=3e-4),
+        "lamps": _size(150_000, 100, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 40),
+        "sysid-repo": _size(150_000, 800, 30), "mbpo": _size(125_000, 400, 40)},
+    "walker2d": {
+        "all": dict(patience=10, model_lr=1e-3, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
+                    sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4),
+        "lamps": _size(150_000, 400, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 20),
+        "sysid-repo": _size(150_000, 800, 30), "mbpo": _size(300_000, 400, 20)},
+    "ant": {
+        "all": dict(patience=10, model_lr=3e-4, model_wd=5e-5, rollout_schedule=(20, 100, 1, 25),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
+                    sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4),
+        "lamps": _size(150_000, 400, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 20),
+        "sysid-repo": _size(150_000, 400, 20), "mbpo": _size(300_000, 400, 20)},
+    "humanoid": {
+        "all": dict(patience=10, model_lr=3e-4, model_wd=5e-5, rollout_schedule=(20, 300, 1, 25),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=False,
+                    sac_target_entropy=-1.0, sac_hidden_size=1024, sac_lr=1e-4,
+                    expert_size=50_000, num_epochs_to_retain_sac_buffer=5),
+        "lamps": _size(150_000, 400, 20, policy_exp_ratio=0.0), "sysid-paper": _size(150_000, 400, 20),
+        "sysid-repo": _size(150_000, 1000, 40), "mbpo": _size(300_000, 400, 20)},
+    # MBPO on pointmaze uses the Gaussian policy and its own SAC values (docs/algorithm.md §1.2, M column).
+    "pointmaze": {
+        "all": dict(patience=5, model_lr=1e-3, model_wd=5e-5, rollout_schedule=(1, 15, 1, 1),
+                    sac_target_update_interval=4, sac_automatic_entropy_tuning=True,
+                    sac_target_entropy=-0.05, sac_hidden_size=512, sac_lr=3e-4,
+                    epoch_length=800, episode_length=800, exploration_includes_initial=False,
+                    sac_policy="deterministic"),
+        "lamps": _size(200_000, 400, 20, policy_exp_ratio=0.5), "sysid-paper": _size(100_000, 400, 20),
+        "sysid-repo": _size(100_000, 400, 20),
+        "mbpo": _size(400_000, 400, 10, model_wd=1e-5, rollout_schedule=(20, 150, 1, 1),
+                      sac_target_update_interval=1, sac_target_entropy=-1.0, sac_policy="gaussian")},
+    # Small tasks: mbrl-lib's MBPO steps / rollouts / updates (inverted_pendulum 20000/400/10,
+    # pusher 20000/400/20); double pendulum as pendulum, reacher 15000 (mbrl-lib's pets_reacher
+    # num_steps) with pusher's 400/20.
+    "inverted_pendulum": _small_task(_PENDULUM, 20_000, 400, 10),
     # As inverted_pendulum (same cart-pole family, 1000-step episodes, a termination rule).
-    "inverted_double_pendulum": _PENDULUM,
+    "inverted_double_pendulum": _small_task(_PENDULUM, 20_000, 400, 10),
     # pusher: epoch_length 100 (mbrl-lib: 150 = its trial_length on its own pets_pusher env): one
     # epoch is one episode of gym's Pusher (100 steps, which Brax's pusher follows).
-    "pusher": dict(_MANIPULATOR, epoch_length=100, episode_length=100),
+    "pusher": _small_task(dict(_MANIPULATOR, epoch_length=100, episode_length=100), 20_000, 400, 20),
     # reacher: as pusher (manipulator, no termination); one epoch = one gym Reacher episode (50).
-    "reacher": dict(_MANIPULATOR, epoch_length=50, episode_length=50),
+    "reacher": _small_task(dict(_MANIPULATOR, epoch_length=50, episode_length=50), 15_000, 400, 20),
 }
-# Per (env, algo): (num_steps, effective_model_rollouts_per_step, num_sac_updates_per_step).
-_LAMPS = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 100, 20),
-          "walker2d": (150_000, 400, 20), "ant": (150_000, 400, 20),
-          "humanoid": (150_000, 400, 20), "pointmaze": (200_000, 400, 20),
-          # Small tasks: mbrl-lib's MBPO steps / rollouts / updates (inverted_pendulum 20000/400/10,
-          # pusher 20000/400/20); double pendulum as pendulum,
-          # reacher 15000 (mbrl-lib's pets_reacher num_steps) with pusher's 400/20.
-          **_SMALL_RUNS}
-_SYSID_PAPER = {"halfcheetah": (150_000, 400, 20), "hopper": (150_000, 400, 40),
-                "walker2d": (150_000, 400, 20), "ant": (150_000, 400, 20),
-                "humanoid": (150_000, 400, 20), "pointmaze": (100_000, 400, 20), **_SMALL_RUNS}
-_SYSID_REPO = {"halfcheetah": (150_000, 800, 20), "hopper": (150_000, 800, 30),
-               "walker2d": (150_000, 800, 30), "ant": (150_000, 400, 20),
-               "humanoid": (150_000, 1000, 40), "pointmaze": (100_000, 400, 20),
-               # no checked-in sysid_<env>.yaml for the small tasks: the paper preset's values
-               **_SMALL_RUNS}
-_MBPO = {"halfcheetah": (400_000, 400, 10), "hopper": (125_000, 400, 40),
-         "walker2d": (300_000, 400, 20), "ant": (300_000, 400, 20),
-         "humanoid": (300_000, 400, 20), "pointmaze": (400_000, 400, 10), **_SMALL_RUNS}
-# Algorithm-level values (conf/algorithm/*.yaml).
+# Algorithm-level values (conf/algorithm/*.yaml) and each algorithm's actor loss (docs/algorithm.md §1.6).
 _ALGO = {
-    "lamps": dict(num_eval_episodes=5, initial_exploration_steps=1000),
-    "lamps-mm": dict(num_eval_episodes=5, initial_exploration_steps=1000),
-    "mbpo-sysid": dict(num_eval_episodes=1, initial_exploration_steps=1000),
-    "mbpo-sysid-2x": dict(num_eval_episodes=1, initial_exploration_steps=1000),
-    "mbpo": dict(num_eval_episodes=1, initial_exploration_steps=10_000),
+    "lamps": dict(num_eval_episodes=5, initial_exploration_steps=1000, actor_loss="disadvantage"),
+    "lamps-mm": dict(num_eval_episodes=5, initial_exploration_steps=1000, actor_loss="disadvantage"),
+    "mbpo-sysid": dict(num_eval_episodes=1, initial_exploration_steps=1000, actor_loss="sac"),
+    "mbpo-sysid-2x": dict(num_eval_episodes=1, initial_exploration_steps=1000, actor_loss="sac"),
+    "mbpo": dict(num_eval_episodes=1, initial_exploration_steps=10_000, actor_loss="sac"),
 }
+
+
+def _column(algo: str, sysid_preset: str) -> str:
+  if algo in ("lamps", "lamps-mm"):  # LAMPS-MM: LAMPS's presets (experimental, no paper values)
+    return "lamps"
+  return "mbpo" if algo == "mbpo" else f"sysid-{sysid_preset}"
+
+
+# PRESETS[(env, algo, sysid_preset)]: the field values of docs/algorithm.md §1.2 before user
+# overrides; ``sysid_preset`` selects the MBPO-SysIDs' column and leaves the other algorithms'
+# values alone. MBPO-SysID 2x's entries hold MBPO-SysID's counts: make_config doubles them after
+# the overrides (_DOUBLED_BY_2X).
+PRESETS: dict[tuple[str, str, str], dict[str, Any]] = {
+    (env, algo, sp): {**row["all"], **_ALGO[algo], **row[_column(algo, sp)]}
+    for env, row in _ROWS.items() for algo in ALGOS for sp in SYSID_PRESETS}
 # The counts MBPO-SysID (2x) doubles (docs/algorithm.md §1.6), in the presets and in overrides.
 _DOUBLED_BY_2X = ("effective_model_rollouts_per_step", "num_sac_updates_per_step")
-# MBPO on the small tasks: upstream mbrl-lib's algorithm/mbpo.yaml value of initial_exploration_steps,
-# the one its mbpo_inv_pendulum / mbpo_pusher configs run with (the paper's fork raised it to 10000
-# for its deep tasks; on reacher's 15000 steps that would leave MBPO 5000 steps of its own).
-_MBPO_SMALL_INITIAL_STEPS = 5000
-# MBPO on pointmaze uses the Gaussian policy and its own SAC values (docs/algorithm.md §1.2, M column).
-_MBPO_POINTMAZE = dict(model_wd=1e-5, rollout_schedule=(20, 150, 1, 1), sac_target_update_interval=1,
-                       sac_target_entropy=-1.0, sac_policy="gaussian")
 
 
 def preset(env: str, algo: str = "lamps", sysid_preset: str = "paper") -> dict[str, Any]:
-  """The docs/algorithm.md §1.2 field values of ``(env, algo)`` before user overrides (for
-  ``mbpo-sysid-2x`` MBPO-SysID's; :func:`make_config` doubles :data:`_DOUBLED_BY_2X` after them)."""
-  if env not in _ENV:
-    raise LazyRLError(f"no hyperparameter preset for env {env!r}; valid choices: {', '.join(_ENV)}")
+  """A copy of ``PRESETS[(env, algo, sysid_preset)]``, the docs/algorithm.md §1.2 field values
+  before user overrides (for ``mbpo-sysid-2x`` MBPO-SysID's; :func:`make_config` doubles
+  :data:`_DOUBLED_BY_2X` after them)."""
+  if env not in _ROWS:
+    raise LazyRLError(f"no hyperparameter preset for env {env!r}; valid choices: {', '.join(_ROWS)}")
   if algo not in ALGOS:
     raise LazyRLError(f"unknown algo {algo!r}; valid choices: {', '.join(ALGOS)}")
   if sysid_preset not in SYSID_PRESETS:
     raise LazyRLError(f"unknown sysid_preset {sysid_preset!r}; valid choices: {', '.join(SYSID_PRESETS)}")
-  values = dict(_ENV[env])
-  values.update(_ALGO[algo])
-  if algo in ("lamps", "lamps-mm"):  # LAMPS-MM: LAMPS's presets (experimental, no paper values)
-    steps, rollouts, updates = _LAMPS[env]
-    values["policy_exp_ratio"] = 0.5 if env == "pointmaze" else 0.0
-  elif algo == "mbpo":
-    steps, rollouts, updates = _MBPO[env]
-    if env in _SMALL_RUNS:
-      values["initial_exploration_steps"] = _MBPO_SMALL_INITIAL_STEPS
-    if env == "pointmaze":
-      values.update(_MBPO_POINTMAZE)
-  else:
-    steps, rollouts, updates = (_SYSID_PAPER if sysid_preset == "paper" else _SYSID_REPO)[env]
-  values.update(num_steps=steps, effective_model_rollouts_per_step=rollouts,
-                num_sac_updates_per_step=updates)
-  return values
+  return dict(PRESETS[(env, algo, sysid_preset)])
 
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -417,6 +458,10 @@ def validate(config: Config) -> Config:
        f"mm_value_sampling {c.mm_value_sampling!r} is invalid; valid choices: {', '.join(MM_VALUE_SAMPLINGS)}")
   need(c.actor_state_source in ACTOR_STATE_SOURCES,
        f"actor_state_source {c.actor_state_source!r} is invalid; valid choices: {', '.join(ACTOR_STATE_SOURCES)}")
+  need(c.actor_loss in ACTOR_LOSSES,
+       f"actor_loss {c.actor_loss!r} is invalid; valid choices: {', '.join(ACTOR_LOSSES)}")
+  need(c.actor_loss == "sac" or c.is_lamps,
+       f"actor_loss {c.actor_loss!r} is LAMPS's (algo lamps, lamps-mm); for algo {c.algo!r} the valid choice is: sac")
   positive = ["num_steps", "epoch_length", "episode_length", "num_eval_episodes", "ensemble_size",
               "num_elites", "model_hidden_size", "model_num_layers", "model_batch_size", "patience",
               "freq_train_model", "effective_model_rollouts_per_step", "num_epochs_to_retain_sac_buffer",
@@ -429,10 +474,13 @@ def validate(config: Config) -> Config:
     need(getattr(c, name) >= 0, f"config field {name!r} must be >= 0, got {getattr(c, name)!r}")
   for name in ("model_lr", "sac_lr"):
     need(getattr(c, name) > 0, f"config field {name!r} must be > 0, got {getattr(c, name)!r}")
-  for name in ("model_wd", "sac_alpha", "sac_tau", "improvement_threshold", "policy_exp_ratio", "mm_weight"):
+  for name in ("model_wd", "sac_alpha", "sac_tau", "improvement_threshold", "mm_weight"):
     need(getattr(c, name) >= 0, f"config field {name!r} must be >= 0, got {getattr(c, name)!r}")
   for name in ("model_exp_ratio", "real_data_ratio", "sac_gamma", "sac_tau"):
     need(0 <= getattr(c, name) <= 1, f"config field {name!r} must be in [0, 1], got {getattr(c, name)!r}")
+  need(0 <= c.policy_exp_ratio <= 1,
+       f"config field 'policy_exp_ratio' must be in [0, 1], got {c.policy_exp_ratio!r} "
+       f"(the standard SAC actor loss is actor_loss='sac')")
   need(0 <= c.validation_ratio < 1, f"validation_ratio must be in [0, 1), got {c.validation_ratio!r}")
   need(c.num_elites <= c.ensemble_size,
        f"num_elites ({c.num_elites}) must be <= ensemble_size ({c.ensemble_size})")
@@ -455,7 +503,9 @@ def validate(config: Config) -> Config:
   need(c.rollout_batch_size % c.num_elites == 0,
        f"the rollout batch (effective_model_rollouts_per_step x freq_train_model = {c.rollout_batch_size}) "
        f"must be divisible by num_elites ({c.num_elites})")
-  need(c.sac_buffer_capacity(1) >= c.rollout_batch_size, "the model (SAC) buffer must hold one rollout batch")
+  need(c.rollout_buffer_capacity(1) >= c.rollout_batch_size,
+       f"the rollout buffer ({c.rollout_buffer_capacity(1)} rows at rollout length 1) must hold one "
+       f"rollout batch ({c.rollout_batch_size} rows)")
   return c
 
 
@@ -486,13 +536,24 @@ def make_config(env: str, algo: str = "lamps", **overrides: Any) -> Config:
 
 
 def config_from_dict(d: dict[str, Any]) -> Config:
-  """Rebuilds a config saved with :meth:`Config.to_dict` (e.g. a run's ``config.json``)."""
+  """Rebuilds a config saved with :meth:`Config.to_dict` (e.g. a run's ``config.json``).
+
+  A field the record lacks takes its default, but for ``actor_loss`` (a record written before the
+  field existed) the loss the record trained with: ``"sac"`` for the MBPO family and for a LAMPS
+  record with ``policy_exp_ratio > 1`` (the original code's switch to the standard loss; that
+  ratio, which the standard loss never reads, becomes 0), else ``"disadvantage"``.
+  """
   d = dict(d)
   unknown = sorted(set(d) - set(_FIELDS))
   if unknown:
     raise LazyRLError(f"unknown config field(s) {', '.join(unknown)} in saved config")
   env, algo = d.pop("env"), d.pop("algo", "lamps")
   values = {k: _coerce(k, v) for k, v in d.items()}
+  if "actor_loss" not in values:
+    old_switch = values.get("policy_exp_ratio", 0.0) > 1
+    values["actor_loss"] = "sac" if old_switch or algo not in ("lamps", "lamps-mm") else "disadvantage"
+    if old_switch:
+      values["policy_exp_ratio"] = 0.0
   return validate(Config(env=env, algo=algo, **values))
 
 

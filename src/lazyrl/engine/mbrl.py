@@ -10,8 +10,8 @@ algo                rollout start states             actor update               
 ==================  ===============================  ===========================  ==============
 lamps               model-training data (½ν+½D)      disadvantage loss on         model data,
                                                      ``actor_state_source``       rollout starts
-mbpo-sysid(-2x)     learner's real states only       standard SAC on model data   model data
-mbpo                model-training data (real)       standard SAC on model data   nothing
+mbpo-sysid(-2x)     learner's real states only       standard SAC on rollouts     model data
+mbpo                model-training data (real)       standard SAC on rollouts     nothing
 ==================  ===============================  ===========================  ==============
 
 Three buffers (:class:`TrainingState`): ``model_data`` (the model's training data D),
@@ -86,7 +86,6 @@ class Components(NamedTuple):
   env: Any                   # the real (Brax) env
   networks: Networks         # SAC's actor and critic
   update: Callable           # one SAC update, ``sac.make_update``
-  advantage: bool            # the update's actor loss is LAMPS's disadvantage loss
   # The epoch's pieces, as lamps_step calls them (lazyrl.engine.faults may wrap them):
   fit: Callable              # (state, key) -> (model, fit metrics): :func:`_fit`
   rollout: Callable          # (state, model, start, key) -> (rollout buffer, finite): :func:`_rollout`
@@ -103,10 +102,9 @@ def components(config) -> Components:
     env = registry.make_env(config.env, config.backend, config.mjx_solver)
   networks = Networks(spec.observation_size, spec.action_size, config.sac_hidden_size,
                       config.deterministic_policy, action_scale=spec.action_scale)
-  advantage = config.is_lamps and config.policy_exp_ratio <= 1.0
-  update = sac.make_update(config, networks, advantage=advantage)
+  update = sac.make_update(config, networks)
   return faults.wrap(config, Components(
-      spec=spec, env=env, networks=networks, update=update, advantage=advantage,
+      spec=spec, env=env, networks=networks, update=update,
       fit=functools.partial(_fit, config), rollout=functools.partial(_rollout, config),
       train=functools.partial(_train, config)))
 
@@ -186,10 +184,10 @@ def init(config, key: jax.Array, exploration: Exploration | None = None) -> Trai
   tspec = replay.transition_spec(c.spec.observation_size, c.spec.action_size)
   sac_state = sac.init_sac(config, c.networks, k_sac)
   model = model_fit.init_model(config, k_model, c.spec.observation_size, c.spec.action_size)
-  model_data = replay.init(config.replay_capacity, tspec)
+  model_data = replay.init(config.model_data_capacity, tspec)
   real_data = replay.init(config.num_steps, tspec)
-  rollout_data = replay.init(config.max_sac_buffer_capacity, tspec,
-                             capacity=config.sac_buffer_capacity(config.rollout_length(0)))
+  rollout_data = replay.init(config.max_rollout_buffer_capacity, tspec,
+                             capacity=config.rollout_buffer_capacity(config.rollout_length(0)))
   # A placeholder of the env state's structure: the first env_step resets it (one MJX reset in
   # the compiled init instead of two).
   env_state = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype),
@@ -294,16 +292,16 @@ def _fit_and_rollout(config, state: TrainingState) -> TrainingState:
 
 def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Transition, replay.Transition, jax.Array]:
   """One SAC update's data (docs/algorithm.md §1.4-1.5): the critic's batch (model rollouts, or D with
-  probability ``real_data_ratio``), the actor's batch (the same, or for LAMPS's disadvantage loss
-  the ``actor_state_source`` states) and the update's own key. ``benchmarks/floor.py`` times it."""
+  probability ``real_data_ratio``), the actor's batch (the critic's, or for the disadvantage actor
+  loss the ``actor_state_source`` states) and the update's own key. ``benchmarks/floor.py`` times it."""
   bsz = config.sac_batch_size
   k_model, k_real, k_use, k_actor, k_coin, k_nu, k_up = jax.random.split(key, 7)
-  batch = replay.sample(state.rollouts, k_model, bsz)
+  critic_batch = replay.sample(state.rollouts, k_model, bsz)
   if config.real_data_ratio > 0:
     use_real = jax.random.uniform(k_use) < config.real_data_ratio
-    batch = tree_where(use_real, replay.sample(state.model_data, k_real, bsz), batch)
-  actor_batch = batch
-  if components(config).advantage:
+    critic_batch = tree_where(use_real, replay.sample(state.model_data, k_real, bsz), critic_batch)
+  actor_batch = critic_batch
+  if config.actor_loss == "disadvantage":
     source = config.actor_state_source
     if source == "exploration":
       actor_batch = replay.sample_rows(state.nu, k_nu, bsz)
@@ -312,17 +310,17 @@ def sac_batches(config, state: TrainingState, key: jax.Array) -> tuple[replay.Tr
       if source == "mixture" and config.policy_exp_ratio > 0:
         use_nu = jax.random.uniform(k_coin) < config.policy_exp_ratio
         actor_batch = tree_where(use_nu, replay.sample_rows(state.nu, k_nu, bsz), actor_batch)
-  return batch, actor_batch, k_up
+  return critic_batch, actor_batch, k_up
 
 
 def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingState, Metrics]:
-  """Step 5: ``num_sac_updates_per_step`` updates (standard or disadvantage, docs/algorithm.md §1.4)."""
+  """Step 5: ``num_sac_updates_per_step`` updates (``actor_loss``, docs/algorithm.md §1.4)."""
   update = components(config).update
 
   def one(carry, key):
     s, acc = carry
-    batch, actor_batch, k_up = sac_batches(config, state, key)
-    s, m = update(s, batch, actor_batch, k_up)
+    critic_batch, actor_batch, k_up = sac_batches(config, state, key)
+    s, m = update(s, critic_batch, actor_batch, k_up)
     acc = {k: acc[k] + m[k] for k in SAC_METRICS} | {"alpha": m["alpha"], "updates": acc["updates"] + 1}
     return (s, acc), None
 
@@ -342,7 +340,7 @@ def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingSt
 
 def _begin_epoch(config, state: TrainingState) -> TrainingState:
   """Epoch start: size the rollout buffer for this epoch's rollout length; reset the real env."""
-  capacity = config.sac_buffer_capacity(rollouts.rollout_length(config, state.epoch))
+  capacity = config.rollout_buffer_capacity(rollouts.rollout_length(config, state.epoch))
   lo_len, hi_len = config.rollout_schedule[2:]
   # resize() is scalar-only unless the capacity can shrink (a decreasing schedule): no maybe(), whose
   # batched predicate would make vmap select over (copy) the whole buffer.
