@@ -57,6 +57,13 @@ SHARED_FIELDS = {
 }
 
 
+def gym_box(low, high, shape):
+  """gymnasium's Box from the lists mbrl-lib's ``complete_agent_cfg`` writes into the config."""
+  import gymnasium
+  import numpy as np
+  return gymnasium.spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32), tuple(shape), np.float32)
+
+
 def mbrl_config(env: str, device: str):
   """mbrl-lib's composed configuration of one MBPO epoch on ``env``."""
   import mbrl
@@ -74,7 +81,9 @@ def mbrl_config(env: str, device: str):
       f.write("# placeholder: MBPO does not use an action optimizer\n")
   with initialize_config_dir(config_dir=conf, version_base="1.1"):  # its `@package _group_` headers
     cfg = compose("main", overrides=["algorithm=mbpo", f"overrides=mbpo_{env}",
-                                     f"overrides.env=gym___{GYM_NAMES[env]}", f"device={device}", "seed=0"])
+                                     f"overrides.env=gym___{GYM_NAMES[env]}", f"device={device}", "seed=0",
+                                     # its mbpo.yaml names gym's Box; 0.2.0's code runs on gymnasium
+                                     f"algorithm.agent.action_space._target_={__name__}.gym_box"])
   cfg.overrides.num_steps = cfg.overrides.epoch_length  # one epoch after the initial exploration
   return cfg
 
