@@ -83,7 +83,9 @@ def mbrl_config(env: str, device: str):
     cfg = compose("main", overrides=["algorithm=mbpo", f"overrides=mbpo_{env}",
                                      f"overrides.env=gym___{GYM_NAMES[env]}", f"device={device}", "seed=0",
                                      # its mbpo.yaml names gym's Box; 0.2.0's code runs on gymnasium
-                                     f"algorithm.agent.action_space._target_={__name__}.gym_box"])
+                                     f"algorithm.agent.action_space._target_={__name__}.gym_box",
+                                     # the model instantiates its own activation (Hydra 1.0's way)
+                                     "+dynamics_model._recursive_=false"])
   cfg.overrides.num_steps = cfg.overrides.epoch_length  # one epoch after the initial exploration
   return cfg
 
