@@ -16,17 +16,19 @@ compare_runs = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(compare_runs)
 
 
-def _run_dir(path, algo, returns, env="hopper", seeds=None, steps=None, config=None):
+def _run_dir(path, algo, returns, env="hopper", seeds=None, steps=None, config=None, nu_returns=None):
   """A run folder whose eval_return of seed ``seeds[i]`` (default i) at epoch e is ``returns[i][e]``,
   logged at ``steps[i][e]`` env steps (default 1000 (e + 1)); a seed may lack the last epochs.
-  ``config`` adds config fields. The exploration checksums and source depend on the seeds, as in
-  the folders of a run split by seed."""
+  ``config`` adds config fields; ``nu_returns`` are the seeds' exploration baselines. The
+  exploration checksums and source depend on the seeds, as in the folders of a run split by seed."""
   seeds = list(range(len(returns))) if seeds is None else list(seeds)
   os.makedirs(path)
   meta = {"config": {"algo": algo, "env": env, **(config or {})}, "seeds": seeds,
           "epochs": max(map(len, returns)), "lazyrl_version": "0.1.0",
           "exploration": {"env": env, "count": 1000, "per_seed": True, "source": f"rollouts of seeds {seeds}",
                           "checksum": f"sum-{seeds}", "checksums": [f"sum-{s}" for s in seeds]}}
+  if nu_returns is not None:
+    meta["exploration"]["mean_episode_return"] = list(nu_returns)
   with open(path / "config.json", "w") as f:
     json.dump(meta, f)
   rows = [dict(seed=seed, epoch=e, eval_return=float(v), wall_s=10.0 + seed + 0.5 * e,
@@ -95,6 +97,27 @@ def test_folders_split_by_seed_merge_into_one_entry(tmp_path):
   assert md_split.replace(note, "") == md_whole
   lamps = _tables(md_split)[0].rows["lamps"]
   assert lamps[:3] == ["4", "3", "3000"]  # 4 seeds; epoch 3 is not finished by seed 3 of part2
+
+
+def test_the_exploration_baseline_of_merged_folders(tmp_path, monkeypatch):
+  returns = [[1, 2], [3, 4], [2, 3], [0, 1]]
+  nu = [3200.0, 3310.5, 3150.25, 3290.0]
+  part1 = _run_dir(tmp_path / "p1" / "hopper-lamps", "lamps", returns[:2], nu_returns=nu[:2])
+  part2 = _run_dir(tmp_path / "p2" / "hopper-lamps", "lamps", returns[2:], seeds=[2, 3], nu_returns=nu[2:])
+  mbpo = _run_dir(tmp_path / "hopper-mbpo", "mbpo", [[0, 1], [1, 2]])  # no ν: no baseline
+  assert compare_runs.main([part1, part2, mbpo, "--out", str(tmp_path / "out")]) == 0
+  assert (tmp_path / "out" / "compare.png").stat().st_size > 0  # drawn with its dashed line
+  md = (tmp_path / "out" / "compare.md").read_text()
+  drawn = {}
+  monkeypatch.setattr("lazyrl.run.plotting.plot_runs",
+                      lambda path, runs, metrics, title, baselines=None: drawn.update(baselines or {}))
+  assert compare_runs.main([part1, part2, mbpo, "--out", str(tmp_path / "out")]) == 0
+  (line,) = [x for x in md.splitlines() if x.startswith("Exploration baseline")]
+  assert line.endswith(f"seeds: lamps {_cell(nu)} (4 seeds).") and "mbpo" not in line
+  assert drawn == {"lamps": pytest.approx(np.mean(nu))}
+  half = _run_dir(tmp_path / "p3" / "hopper-lamps", "lamps", [[5, 6]], seeds=[4], nu_returns=[None])
+  assert compare_runs.main([part1, half, "--out", str(tmp_path / "out2")]) == 0  # one seed without: none
+  assert "Exploration baseline" not in (tmp_path / "out2" / "compare.md").read_text()
 
 
 def test_a_seed_in_two_merged_folders_is_an_error(tmp_path, capsys):

@@ -112,3 +112,69 @@ def test_the_run_records_and_resumes_its_choice(tmp_path):
     assert launch.resume_runs(out).shared_exploration is shared
   with pytest.raises(LazyRLError, match="2 datasets for 3 seeds"):
     runner.Run.new(config, [0, 1, 2], stacked, str(tmp_path / "three"))
+
+
+def _row_by_row_returns(rewards, ends, breaks):
+  """The reference: episode returns summed one row at a time, ``(complete, partial)``."""
+  complete, partial, acc = [], [], 0.0
+  for i, r in enumerate(rewards):
+    acc += float(r)
+    if ends[i]:
+      complete.append(acc)
+      acc = 0.0
+    elif breaks[i] or i == len(rewards) - 1:
+      partial.append(acc)
+      acc = 0.0
+  return complete, partial
+
+
+def test_episode_returns_against_a_row_by_row_sum():
+  rng = np.random.default_rng(0)
+  for n in (1, 2, 7, 300):
+    for p in (0.0, 0.03, 0.5, 1.0):
+      rewards, ends, breaks = rng.normal(size=n), rng.random(n) < p, rng.random(n) < p / 2
+      complete, partial = fmt.episode_returns(rewards, ends, breaks)
+      want_complete, want_partial = _row_by_row_returns(rewards, ends, breaks)
+      np.testing.assert_allclose(complete, want_complete, rtol=1e-12, atol=1e-12)
+      np.testing.assert_allclose(partial, want_partial, rtol=1e-12, atol=1e-12)
+      assert len(complete) == int(ends.sum())
+  assert [a.size for a in fmt.episode_returns([], [])] == [0, 0]
+
+
+def _episodic(seed, n=1600, terminal_rows=(), timeout_rows=()):
+  arrays = random_arrays("pointmaze", n, seed=seed)
+  arrays["terminals"][list(terminal_rows)] = True
+  arrays["timeouts"][list(timeout_rows)] = True
+  return from_arrays(arrays, {"env": "pointmaze", "source": "test", "seed": seed, "checksum": fmt.checksum(arrays)})
+
+
+def test_the_run_records_the_exploration_baseline_of_each_seeds_nu():
+  config = tiny_config("pointmaze", expert_size=1500)
+  rows, length = config.nu_size, 800  # pointmaze's time limit
+  assert rows == 1500
+  ds = [_episodic(0, terminal_rows=range(6, 1600, 7)),
+        # a time limit (800 rows), two stream breaks (201 and 100 rows), a termination, and a
+        # time limit beyond ν's rows
+        _episodic(1, terminal_rows=[1200], timeout_rows=[799, 1000, 1100, 1549]),
+        _episodic(2, timeout_rows=[99])]  # only a break
+
+  def want(d):  # row by row: a timeout ends an episode only at the time limit
+    complete, acc, n = [], 0.0, 0
+    for r, term, tout in zip(np.asarray(d.rewards)[:rows], np.asarray(d.terminals), np.asarray(d.timeouts)):
+      acc, n = acc + float(r), n + 1
+      if term or (tout and n == length):
+        complete.append(acc)
+      if term or tout:
+        acc, n = 0.0, 0
+    return float(np.mean(complete)) if complete else None
+
+  record = rundir.run_record(config, [0, 1, 2], stack_seeds(ds))
+  got = record["exploration"]["mean_episode_return"]
+  assert got[2] is None and want(ds[2]) is None
+  np.testing.assert_allclose(got[:2], [want(ds[0]), want(ds[1])], rtol=1e-12)
+  assert runner.exploration_baseline(record) == pytest.approx(np.mean(got[:2]), rel=1e-12)
+  shared = rundir.run_record(config, [0, 1, 2], ds[1])
+  assert shared["exploration"]["mean_episode_return"] == [got[1]] * 3
+  assert runner.exploration_baseline(rundir.run_record(config, [0, 1], stack_seeds([ds[2], ds[2]]))) is None
+  mbpo = rundir.run_record(tiny_config("pointmaze", "mbpo"), [0], None)
+  assert "mean_episode_return" not in mbpo["exploration"] and runner.exploration_baseline(mbpo) is None

@@ -17,8 +17,11 @@ same number of epochs), at the entry's own last epoch and its best epoch, and th
 of an epoch; then per metric, its value at fixed logged env-step counts (``--at-steps``; default
 four, up to the fewest final steps of any entry), a seed's value at S being that of its last epoch
 logged at <= S steps, and its area under the curve over env steps up to that common end, divided by
-the span (the mean metric over the steps). The PDAM terms are added when every run logged them.
-``DIR/compare.png`` has a panel per metric, a line per entry.
+the span (the mean metric over the steps). The PDAM terms are added when every run logged them,
+and the exploration baseline (the paper's "Exploration" line of Figure 3: the mean episode return
+of the ν rows each seed used, ``config.json``'s ``exploration.mean_episode_return``) of every entry
+that records one for each of its seeds. ``DIR/compare.png`` has a panel per metric, a line per
+entry, and the baseline as a dashed line on the ``eval_return`` panel.
 """
 from __future__ import annotations
 
@@ -45,7 +48,8 @@ PER_PROCESS_KEYS = frozenset({"seeds", "epochs", "lazyrl_version", "commit", "da
 # The same inside config.json's "exploration": the checksums and sources of the datasets this
 # process's seeds used (a default dataset is rolled out per seed). Its env, count and per_seed stay
 # part of the experiment, as does every field of "config".
-PER_PROCESS_EXPLORATION_KEYS = frozenset({"checksum", "checksums", "source", "sources", "seeds"})
+PER_PROCESS_EXPLORATION_KEYS = frozenset({"checksum", "checksums", "source", "sources", "seeds",
+                                          "mean_episode_return"})
 
 DEFAULT_STEP_COUNT = 4  # fixed env-step counts of the steps table without --at-steps
 
@@ -162,6 +166,28 @@ def merged_note(entries: Sequence[Entry]) -> str:
                                                   for f in e.folders) + "."
            for e in entries if len(e.folders) > 1]
   return "".join(f"\n{line}\n" for line in lines)
+
+
+def exploration_returns(entry: Entry) -> list[float] | None:
+  """The mean episode return of each seed's ν over the entry's folders (``config.json``'s
+  ``exploration.mean_episode_return``), or None unless every folder records one for each seed."""
+  values = []
+  for folder in entry.folders:
+    got = (folder.meta.get("exploration") or {}).get("mean_episode_return")
+    if not got or any(v is None for v in got):
+      return None
+    values += [float(v) for v in got]
+  return values
+
+
+def baseline_note(entries: Sequence[Entry]) -> str:
+  """The exploration baseline (the paper's "Exploration" line of Figure 3) of each entry that has one."""
+  cells = [f"{e.label} {_mean_se_cell(v)} ({len(v)} seeds)" for e in entries
+           if (v := exploration_returns(e)) is not None]
+  if not cells:
+    return ""
+  return ("\nExploration baseline (the dashed line of compare.png): the mean episode return of the ν "
+          "rows each seed used, mean ± s.e. over seeds: " + "; ".join(cells) + ".\n")
 
 
 def _table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -315,14 +341,17 @@ def main(argv=None) -> int:
   title = args.title or env
   runs = {e.label: e.rows for e in entries}
   at_steps = args.at_steps or default_steps(runs)
-  text = f"# {title}: " + ", ".join(runs) + "\n\n" + summary(runs, metrics, wall_time=True) + merged_note(entries)
+  text = (f"# {title}: " + ", ".join(runs) + "\n\n" + summary(runs, metrics, wall_time=True) + merged_note(entries)
+          + baseline_note(entries))
   for m in metrics:
     text += f"\n{m} at fixed logged env steps, and its area under the curve:\n\n" + steps_table(runs, m, at_steps)
   with_pdam = all(all(k in r for k in PDAM for r in rows) for rows in runs.values())
   if with_pdam:
     text += "\nPDAM terms (paper Lemma 4.1, reward signs), same epochs:\n\n" + summary(runs, list(PDAM), best=False)
   atomic_write_bytes(os.path.join(args.out, "compare.md"), text.encode())
-  plotting.plot_runs(os.path.join(args.out, "compare.png"), runs, metrics + (list(PDAM) if with_pdam else []), title)
+  baselines = {e.label: float(np.mean(v)) for e in entries if (v := exploration_returns(e)) is not None}
+  plotting.plot_runs(os.path.join(args.out, "compare.png"), runs, metrics + (list(PDAM) if with_pdam else []), title,
+                     baselines)
   print(text)
   print(f"wrote {os.path.join(args.out, 'compare.md')} and compare.png")
   return 0

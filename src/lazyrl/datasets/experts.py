@@ -44,6 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from lazyrl.config import make_config
+from lazyrl.datasets.format import episode_returns
 from lazyrl.envs import registry
 from lazyrl.errors import ExplorationError
 from lazyrl.util.files import atomic_write_bytes
@@ -449,15 +450,7 @@ def collect(expert: Expert, samples: int, seed: int = 0, backend: str = "mjx",
   breaks = np.zeros(samples, bool)
   breaks[length - 1::length] = True
   breaks[-1] = True
-  returns, acc, partial = [], 0.0, []
-  for i in range(samples):
-    acc += float(arrays["rewards"][i])
-    if ends[i]:
-      returns.append(acc)
-      acc = 0.0
-    elif breaks[i]:
-      partial.append(acc)
-      acc = 0.0
+  returns, partial = (list(map(float, a)) for a in episode_returns(arrays["rewards"], ends, breaks))
   arrays["timeouts"] = arrays["timeouts"] | (breaks & ~arrays["terminals"])
   arrays = {k: (v.astype(bool) if k in ("terminals", "timeouts") else v.astype(np.float32))
             for k, v in arrays.items()}

@@ -232,6 +232,55 @@ def read_exploration_file(path: str | os.PathLike,
   return arrays, meta
 
 
+def episode_returns(rewards: Any, ends: Any, breaks: Any = None) -> tuple[np.ndarray, np.ndarray]:
+  """The returns of the episodes in a stream of rows, ``(complete, partial)`` (float64).
+
+  An episode is complete when its last row ``ends`` it (a termination or the time limit); a
+  stretch cut by a ``breaks`` row (the end of a rollout stream) or by the end of the rows is
+  partial."""
+  r = np.asarray(rewards, np.float64).reshape(-1)
+  ends = np.asarray(ends, bool).reshape(-1)
+  if r.size == 0:
+    return np.zeros(0), np.zeros(0)
+  cut = ends.copy() if breaks is None else ends | np.asarray(breaks, bool).reshape(-1)
+  cut[-1] = True
+  last = np.flatnonzero(cut)
+  sums = np.add.reduceat(r, np.concatenate([[0], last[:-1] + 1]))
+  return sums[ends[last]], sums[~ends[last]]
+
+
+def stored_episode_ends(terminals: Any, timeouts: Any, episode_length: int) -> tuple[np.ndarray, np.ndarray]:
+  """``(ends, breaks)`` of a stored dataset's rows for :func:`episode_returns`. A stored ``timeouts``
+  row is the time limit or the end of a rollout stream (:func:`lazyrl.datasets.experts.collect`
+  marks both): it ends an episode when the stretch it closes is ``episode_length`` rows long (the
+  time limit), and breaks one otherwise; a ``terminals`` row always ends one."""
+  terminals = np.asarray(terminals, bool).reshape(-1)
+  timeouts = np.asarray(timeouts, bool).reshape(-1)
+  cut = terminals | timeouts
+  last = np.flatnonzero(cut)
+  lengths = np.diff(np.concatenate([[-1], last]))
+  ends = np.zeros_like(cut)
+  ends[last[terminals[last] | (lengths >= episode_length)]] = True
+  return ends, cut & ~ends
+
+
+def mean_episode_returns(exploration: Exploration, rows: int) -> list[float | None]:
+  """Per dataset (each seed's, or the one shared), the mean return of the complete episodes among
+  its first ``rows`` rows (what ν is of a run: ``Config.nu_size``), episodes as
+  :func:`stored_episode_ends` reads them; None where none is complete. This is the paper's
+  "Exploration" baseline of Figure 3."""
+  length = registry.get_env_spec(exploration.env).episode_length
+  rewards, terminals, timeouts = (np.asarray(a) for a in (exploration.rewards, exploration.terminals,
+                                                            exploration.timeouts))
+  if not exploration.per_seed:
+    rewards, terminals, timeouts = rewards[None], terminals[None], timeouts[None]
+  out: list[float | None] = []
+  for r, term, tout in zip(rewards, terminals, timeouts):
+    complete, _ = episode_returns(r[:rows], *stored_episode_ends(term[:rows], tout[:rows], length))
+    out.append(float(complete.mean()) if complete.size else None)
+  return out
+
+
 def stack_seeds(datasets: Sequence[Exploration]) -> Exploration:
   """One dataset per seed as one :class:`Exploration` with a leading seed axis: seed ``i`` of a run
   (:func:`lazyrl.run.runner.init_seeds`) starts from ``datasets[i]``, as every seeded run of the

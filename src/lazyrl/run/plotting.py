@@ -73,9 +73,12 @@ def plot_curves(path: str, rows: Sequence[dict], title: str,
   save_figure(fig, path)
 
 
-def plot_runs(path: str, runs: Mapping[str, Sequence[dict]], metrics: Sequence[str], title: str) -> None:
+def plot_runs(path: str, runs: Mapping[str, Sequence[dict]], metrics: Sequence[str], title: str,
+              baselines: Mapping[str, float] | None = None) -> None:
   """Several runs on shared axes (PNG, atomically): one panel per metric, a line per run
-  (mean ± s.e. over that run's seeds against its logged real env steps)."""
+  (mean ± s.e. over that run's seeds against its logged real env steps). ``baselines`` (run label
+  -> the mean episode return of its exploration data) are dashed lines on the ``eval_return``
+  panel, one per distinct value."""
   fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
   for ax, metric in zip(axes[0], metrics):
     for label, rows in runs.items():
@@ -84,6 +87,13 @@ def plot_runs(path: str, runs: Mapping[str, Sequence[dict]], metrics: Sequence[s
         n = len({r["seed"] for r in rows})
         ax.plot(x, m, lw=1.8, marker="o", ms=3, label=f"{label} ({n} seeds)")
         ax.fill_between(x, m - se, m + se, alpha=0.2)
+    if metric == "eval_return" and baselines:
+      owners: dict[float, list[str]] = {}
+      for label, value in baselines.items():
+        owners.setdefault(float(f"{value:.4g}"), []).append(label)
+      for value, labels in owners.items():
+        ax.axhline(value, color="k", ls="--", lw=1,
+                   label="exploration data" + ("" if len(owners) == 1 else f" of {', '.join(labels)}"))
     ax.set_xlabel("real environment steps (as logged)")
     ax.set_ylabel(metric.replace("_", " "))
     ax.grid(alpha=0.3)

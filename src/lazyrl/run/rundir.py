@@ -27,7 +27,7 @@ import time
 from typing import Sequence
 
 from lazyrl.config import Config, config_from_dict
-from lazyrl.datasets.format import Exploration
+from lazyrl.datasets.format import Exploration, mean_episode_returns
 from lazyrl.errors import LazyRLError
 from lazyrl.util.files import atomic_write_bytes
 from lazyrl.version import __version__
@@ -53,12 +53,17 @@ def run_record(config: Config, seeds: Sequence[int], exploration: Exploration | 
     raise LazyRLError(f"the per-seed exploration data holds {exploration.observations.shape[0]} datasets "
                       f"for {len(seeds)} seeds")
   meta = exploration.metadata if exploration is not None else {}
+  nu = {}
+  if exploration is not None and config.nu_size:
+    # the paper's "Exploration" baseline: the mean episode return of the ν rows each seed uses
+    returns = mean_episode_returns(exploration, config.nu_size)
+    nu["mean_episode_return"] = returns if exploration.per_seed else returns * len(seeds)
   return {"config": config.to_dict(), "seeds": [int(s) for s in seeds], "lazyrl_version": __version__,
           "epochs": int(config.num_epochs if epochs is None else epochs),
           "exploration": {"env": meta.get("env"), "checksum": meta.get("checksum"),
                           "count": meta.get("count"), "source": meta.get("source"),
                           "per_seed": bool(meta.get("per_seed", False)),
-                          **({"checksums": meta["checksums"]} if "checksums" in meta else {})}}
+                          **({"checksums": meta["checksums"]} if "checksums" in meta else {}), **nu}}
 
 
 def read_run(out_dir: str) -> dict:

@@ -221,7 +221,8 @@ class Run:
       panels = ("eval_return", "success_rate") if "success_rate" in metrics else ("eval_return",)
       if plotting.PDAM_PANEL[0] in metrics:
         panels += (plotting.PDAM_PANEL,)
-      plotting.plot_curves(self.folder.file(CURVE_FILE), self.rows, self.title, panels)
+      plotting.plot_curves(self.folder.file(CURVE_FILE), self.rows, self.title, panels,
+                           baseline=exploration_baseline(self.record))
       if self.tb is not None:
         self.tb.write_rows(self._tb_rows(new_rows))
       elif self.options.tensorboard:  # each seed's folder written anew, with every row of the run
@@ -292,6 +293,13 @@ def train_interleaved(runs: Sequence[Trainable], epochs: int, options: RunOption
     fault.frozen = True
     raise fault
   return True
+
+
+def exploration_baseline(record: dict) -> float | None:
+  """The mean over seeds of the mean episode return of each seed's ν (``config.json``'s
+  ``exploration.mean_episode_return``), or None (no ν, or no complete episode in it)."""
+  values = [v for v in (record.get("exploration") or {}).get("mean_episode_return") or [] if v is not None]
+  return float(np.mean(values)) if values else None
 
 
 def final_state(config: Config, seeds: Sequence[int], exploration: Exploration | None, out_dir: str):
