@@ -72,20 +72,21 @@ def mbrl_config(env: str, device: str):
   import tempfile
   # The wheel ships main.yaml, whose defaults name action_optimizer/cem, without that group (it
   # is PETS's planner; MBPO never reads it): compose from a copy that has an empty one.
-  conf = os.path.join(tempfile.mkdtemp(prefix="mbrl-conf-"), "conf")
-  shutil.copytree(os.path.join(os.path.dirname(mbrl.__file__), "examples", "conf"), conf)
-  os.makedirs(os.path.join(conf, "action_optimizer"), exist_ok=True)
-  cem = os.path.join(conf, "action_optimizer", "cem.yaml")
-  if not os.path.exists(cem):
-    with open(cem, "w") as f:
-      f.write("# placeholder: MBPO does not use an action optimizer\n")
-  with initialize_config_dir(config_dir=conf, version_base="1.1"):  # its `@package _group_` headers
-    cfg = compose("main", overrides=["algorithm=mbpo", f"overrides=mbpo_{env}",
-                                     f"overrides.env=gym___{GYM_NAMES[env]}", f"device={device}", "seed=0",
-                                     # its mbpo.yaml names gym's Box; 0.2.0's code runs on gymnasium
-                                     f"algorithm.agent.action_space._target_={__name__}.gym_box",
-                                     # the model instantiates its own activation (Hydra 1.0's way)
-                                     "+dynamics_model._recursive_=false"])
+  with tempfile.TemporaryDirectory(prefix="mbrl-conf-") as tmp:
+    conf = os.path.join(tmp, "conf")
+    shutil.copytree(os.path.join(os.path.dirname(mbrl.__file__), "examples", "conf"), conf)
+    os.makedirs(os.path.join(conf, "action_optimizer"), exist_ok=True)
+    cem = os.path.join(conf, "action_optimizer", "cem.yaml")
+    if not os.path.exists(cem):
+      with open(cem, "w") as f:
+        f.write("# placeholder: MBPO does not use an action optimizer\n")
+    with initialize_config_dir(config_dir=conf, version_base="1.1"):  # its `@package _group_` headers
+      cfg = compose("main", overrides=["algorithm=mbpo", f"overrides=mbpo_{env}",
+                                       f"overrides.env=gym___{GYM_NAMES[env]}", f"device={device}", "seed=0",
+                                       # its mbpo.yaml names gym's Box; 0.2.0's code runs on gymnasium
+                                       f"algorithm.agent.action_space._target_={__name__}.gym_box",
+                                       # the model instantiates its own activation (Hydra 1.0's way)
+                                       "+dynamics_model._recursive_=false"])
   cfg.overrides.num_steps = cfg.overrides.epoch_length  # one epoch after the initial exploration
   return cfg
 
