@@ -155,7 +155,7 @@ def test_value_at_steps_and_area_under_the_curve_against_numpy(tmp_path):
   assert compare_runs.main([a, b, "--at-steps", *map(str, at), "--out", str(tmp_path / "out")]) == 0
   md = (tmp_path / "out" / "compare.md").read_text()
   table = _tables(md)[1]
-  end = 4000.0
+  end, aucs = 4000.0, {}
   assert table.head == ["run"] + [f"eval_return @ {s} steps" for s in at] + ["AUC: mean eval_return up to 4000 steps"]
   for label, steps, returns in (("lamps", lamps_steps, lamps_returns), ("mbpo-sysid", mbpo_steps, mbpo_returns)):
     x, y = np.asarray(steps, dtype=np.float64), np.asarray(returns, dtype=np.float64)
@@ -170,6 +170,12 @@ def test_value_at_steps_and_area_under_the_curve_against_numpy(tmp_path):
       means.append(np.sum(np.diff(grid) * (vals[1:] + vals[:-1]) / 2) / (end - xi[0]))
     expect.append(_cell(means))
     assert table.rows[label] == expect
+    aucs[label] = np.asarray(means)
+  # the pairs' AUC differences: mean difference, sqrt(se_a² + se_b²), and their ratio
+  diff = _tables(md)[2]
+  se = {k: v.std() / np.sqrt(len(v)) for k, v in aucs.items()}
+  d, sd = aucs["lamps"].mean() - aucs["mbpo-sysid"].mean(), np.sqrt(se["lamps"] ** 2 + se["mbpo-sysid"] ** 2)
+  assert diff.head[0] == "pair" and diff.rows["lamps − mbpo-sysid"] == [f"{d:.4g}", f"{sd:.2g}", f"{d / sd:.1f}"]
   # seed 1 of lamps has no epoch by 800 steps; mbpo-sysid has none by 800 and stopped at 4000
   assert table.rows["lamps"][0] == table.rows["mbpo-sysid"][0] == table.rows["mbpo-sysid"][3] == "—"
   assert table.rows["lamps"][3] == _cell([8.0, 7.0])

@@ -17,7 +17,8 @@ same number of epochs), at the entry's own last epoch and its best epoch, and th
 of an epoch; then per metric, its value at fixed logged env-step counts (``--at-steps``; default
 four, up to the fewest final steps of any entry), a seed's value at S being that of its last epoch
 logged at <= S steps, and its area under the curve over env steps up to that common end, divided by
-the span (the mean metric over the steps). The PDAM terms are added when every run logged them,
+the span (the mean metric over the steps), and every pair of entries' AUC difference with its standard
+error. The PDAM terms are added when every run logged them,
 and the exploration baseline (the paper's "Exploration" line of Figure 3: the mean episode return
 of the ν rows each seed used, ``config.json``'s ``exploration.mean_episode_return``) of every entry
 that records one for each of its seeds. ``DIR/compare.png`` has a panel per metric, a line per
@@ -307,6 +308,29 @@ def steps_table(runs: Mapping[str, list[dict]], metric: str, at_steps: Sequence[
   return _table(head, table) + f"\n{note}\n"
 
 
+def auc_differences(runs: Mapping[str, list[dict]], metric: str) -> str:
+  """Every pair of entries' difference in mean AUC (:func:`mean_over_steps` up to
+  :func:`common_end`), with the standard error of the difference, ``sqrt(se_a² + se_b²)`` (the
+  seeds of two entries taken as independent samples), and the difference in those standard
+  errors; "" with fewer than two entries or where a seed has no AUC."""
+  end = common_end(runs)
+  aucs = {label: [mean_over_steps(c, end) for c in seed_curves(rows, metric)] for label, rows in runs.items()}
+  stats = {label: lzlog.mean_se(v) for label, v in aucs.items() if v and all(x is not None for x in v)}
+  labels = [label for label in runs if label in stats]
+  rows = []
+  for i, a in enumerate(labels):
+    for b in labels[i + 1:]:
+      diff = stats[a][0] - stats[b][0]
+      se = float(np.hypot(stats[a][1], stats[b][1]))
+      rows.append([f"{a} − {b}", f"{diff:.4g}", f"{se:.2g}", f"{diff / se:.1f}" if se > 0 else "—"])
+  if not rows:
+    return ""
+  head = ["pair", f"AUC difference ({metric})", "s.e. of the difference", "difference / s.e."]
+  return (f"\n{metric}: the AUCs above, pair by pair (up to {end:.0f} steps):\n\n" + _table(head, rows)
+          + "\nThe s.e. of a difference is sqrt(s.e.² + s.e.²) of the two AUCs (ddof 0, the seeds of two runs "
+          "taken as independent samples).\n")
+
+
 def main(argv=None) -> int:
   p = ArgumentParser(prog="compare_runs.py", description=__doc__.split("\n\n")[0])
   p.add_argument("runs", nargs="+", help="run folders (config.json + metrics.csv)")
@@ -345,6 +369,7 @@ def main(argv=None) -> int:
           + baseline_note(entries))
   for m in metrics:
     text += f"\n{m} at fixed logged env steps, and its area under the curve:\n\n" + steps_table(runs, m, at_steps)
+    text += auc_differences(runs, m)
   with_pdam = all(all(k in r for k in PDAM for r in rows) for rows in runs.values())
   if with_pdam:
     text += "\nPDAM terms (paper Lemma 4.1, reward signs), same epochs:\n\n" + summary(runs, list(PDAM), best=False)
