@@ -136,7 +136,7 @@ def late_mean(returns: np.ndarray) -> float:
 
 @pytest.fixture(scope="module")
 def runs(request):
-  """The futures of the runs that this session's tests of the file use, all started at once (in
+  """The futures of the runs that this pytest run's selected tests of the file use, all started at once (in
   threads: the file runs on one pytest worker, and a compiled epoch runs without the GIL)."""
   names = {item.callspec.params["run"] for item in request.session.items
            if getattr(item, "module", None) is request.module}

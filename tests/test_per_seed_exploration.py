@@ -172,9 +172,9 @@ def test_the_run_records_the_exploration_baseline_of_each_seeds_nu():
   got = record["exploration"]["mean_episode_return"]
   assert got[2] is None and want(ds[2]) is None
   np.testing.assert_allclose(got[:2], [want(ds[0]), want(ds[1])], rtol=1e-12)
-  assert runner.exploration_baseline(record) == pytest.approx(np.mean(got[:2]), rel=1e-12)
+  assert rundir.exploration_baseline(record) == pytest.approx(np.mean(got[:2]), rel=1e-12)
   shared = rundir.run_record(config, [0, 1, 2], ds[1])
   assert shared["exploration"]["mean_episode_return"] == [got[1]] * 3
-  assert runner.exploration_baseline(rundir.run_record(config, [0, 1], stack_seeds([ds[2], ds[2]]))) is None
+  assert rundir.exploration_baseline(rundir.run_record(config, [0, 1], stack_seeds([ds[2], ds[2]]))) is None
   mbpo = rundir.run_record(tiny_config("pointmaze", "mbpo"), [0], None)
-  assert "mean_episode_return" not in mbpo["exploration"] and runner.exploration_baseline(mbpo) is None
+  assert "mean_episode_return" not in mbpo["exploration"] and rundir.exploration_baseline(mbpo) is None

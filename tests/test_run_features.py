@@ -140,7 +140,7 @@ def test_resume_finishes_the_run_that_was_started(reference, base_argv, tmp_path
   assert any("4 epochs" in x for x in err) and not any("changes the run length" in x for x in err)
   assert csv_cells(os.path.join(out, "metrics.csv")) == csv_cells(os.path.join(reference, "metrics.csv"))
   assert checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 4
-  for s in SEEDS:  # TensorBoard: both sessions, no step twice in the files
+  for s in SEEDS:  # TensorBoard: both processes, no step twice in the files
     assert [st for st, _ in scalars(tb.seed_dir(out, s), purge=False)["eval_return"]] == [20, 40, 60, 80]
 
   code, err = cli(["--resume", out, "--epochs", "5", "--no-progress"], capsys)

@@ -105,7 +105,7 @@ def test_a_second_process_is_refused_and_a_killed_run_resumes(base_argv, tmp_pat
   """A run pausing inside the write of checkpoint 2 holds its folder: a ``--resume`` of it and a
   new run into it (``--overwrite`` too) are refused in other processes with one line naming the
   holder, files unchanged. SIGKILL the holder: the resume works, and the TensorBoard files of the
-  two sessions hold each epoch once."""
+  two processes hold each epoch once."""
   out = tmp_path / "run"
   holder = _spawn(base_argv + ["--epochs", "3", "--out", str(out)], tmp_path / "holder.log",
                   **{checkpoint.PAUSE_ENV: "2:600"})
@@ -131,7 +131,7 @@ def test_a_second_process_is_refused_and_a_killed_run_resumes(base_argv, tmp_pat
   assert code == 0, err
   assert checkpoint.latest_epoch(os.path.join(out, "checkpoints")) == 3
   assert {r["epoch"] for r in csv_cells(out / rundir.METRICS_FILE)} == {"0", "1", "2"}
-  for s in SEEDS:  # epoch 0 from the killed session (the checkpoint's row), epochs 1 and 2 from the resume
+  for s in SEEDS:  # epoch 0 from the killed process (the checkpoint's row), epochs 1 and 2 from the resume
     d = tb.seed_dir(str(out), s)
     assert [st for st, _ in scalars(d, purge=False)["eval_return"]] == [20, 40, 60]
     assert len(tb.event_files(d)) == 1

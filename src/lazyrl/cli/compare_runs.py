@@ -289,6 +289,11 @@ def _mean_se_cell(values: Sequence[float | None]) -> str:
   return "—" if not values or any(v is None for v in values) else _ms(lzlog.mean_se(values))
 
 
+def seed_aucs(rows: list[dict], metric: str, end: float) -> list[float | None]:
+  """Each seed's AUC of ``metric`` up to ``end`` (:func:`mean_over_steps`)."""
+  return [mean_over_steps(c, end) for c in seed_curves(rows, metric)]
+
+
 def steps_table(runs: Mapping[str, list[dict]], metric: str, at_steps: Sequence[float]) -> str:
   end = common_end(runs)
   head = ["run"] + [f"{metric} @ {s:.0f} steps" for s in at_steps] + [f"AUC: mean {metric} up to {end:.0f} steps"]
@@ -298,7 +303,7 @@ def steps_table(runs: Mapping[str, list[dict]], metric: str, at_steps: Sequence[
     reached = final_steps(rows)
     cells = [label] + [_mean_se_cell([value_at(c, s) for c in curves]) if s <= reached else "—"
                        for s in at_steps]
-    table.append(cells + [_mean_se_cell([mean_over_steps(c, end) for c in curves])])
+    table.append(cells + [_mean_se_cell(seed_aucs(rows, metric, end))])
   note = (f"A cell is the mean ± s.e. (the standard deviation with ddof 0 over √seeds) over seeds of "
           f"each seed's {metric} at its last epoch logged at "
           f"≤ that many env steps (— where a seed has no such epoch or the run stopped short of it), and "
@@ -314,7 +319,7 @@ def auc_differences(runs: Mapping[str, list[dict]], metric: str) -> str:
   seeds of two entries taken as independent samples), and the difference in those standard
   errors; "" with fewer than two entries or where a seed has no AUC."""
   end = common_end(runs)
-  aucs = {label: [mean_over_steps(c, end) for c in seed_curves(rows, metric)] for label, rows in runs.items()}
+  aucs = {label: seed_aucs(rows, metric, end) for label, rows in runs.items()}
   stats = {label: lzlog.mean_se(v) for label, v in aucs.items() if v and all(x is not None for x in v)}
   labels = [label for label in runs if label in stats]
   rows = []

@@ -84,7 +84,7 @@ class SeedFaults:
   ``frozen`` maps a seed's index to ``{"state": ..., "row": ...}``: the state it is held at (on
   the host) and the row it repeats in ``metrics.csv``. ``messages`` has one
   :func:`fault_message` per epoch that froze a seed (kept in the checkpoints, so a resumed run
-  names the faults of its earlier sessions).
+  names the faults of its earlier processes).
   """
 
   def __init__(self, seeds: Sequence[int], messages: Sequence[str] = ()):

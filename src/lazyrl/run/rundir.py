@@ -66,6 +66,13 @@ def run_record(config: Config, seeds: Sequence[int], exploration: Exploration | 
                           **({"checksums": meta["checksums"]} if "checksums" in meta else {}), **nu}}
 
 
+def exploration_baseline(record: dict) -> float | None:
+  """The mean over seeds of the mean episode return of each seed's ν (``config.json``'s
+  ``exploration.mean_episode_return``), or None (no ν, or no complete episode in it)."""
+  values = [v for v in (record.get("exploration") or {}).get("mean_episode_return") or [] if v is not None]
+  return sum(values) / len(values) if values else None
+
+
 def read_run(out_dir: str) -> dict:
   """The record of the run in ``out_dir``, with its config as a :class:`Config` (``config_obj``)."""
   path = os.path.join(out_dir, RUN_FILE)

@@ -27,7 +27,7 @@ from lazyrl.run import tensorboard as tblog
 from lazyrl.run.bar import Bar
 from lazyrl.run.faults import NumericalFault, SeedFaults, check_finite, fault_masks
 from lazyrl.run.options import RunOptions
-from lazyrl.run.rundir import CHECKPOINTS, CURVE_FILE, METRICS_FILE, RunDir, run_record
+from lazyrl.run.rundir import CHECKPOINTS, CURVE_FILE, METRICS_FILE, RunDir, exploration_baseline, run_record
 from lazyrl.run.programs import (compile_epoch, compile_epoch_soon, init_on, init_seeds, make_epoch, put_seed,
                                  seed_keys, state_shapes)
 # kept importable from here, where the benchmarks and older programs look for them
@@ -81,7 +81,7 @@ class Run:
     self.epoch = int(epoch)
     self.rows = [dict(r, frozen=r.get("frozen", 0.0)) for r in rows]
     self.faults = SeedFaults(self.seeds, faults)
-    for i, seed in enumerate(self.seeds):  # a seed frozen in an earlier session stays frozen
+    for i, seed in enumerate(self.seeds):  # a seed frozen by an earlier process stays frozen
       mine = [r for r in self.rows if r["seed"] == seed]
       if mine and mine[-1]["frozen"]:
         self.faults.freeze(i, jax.tree.map(lambda x: checkpoint.to_host(x[i]), self.states), dict(mine[-1]))
@@ -210,7 +210,7 @@ class Run:
 
   def _write(self, epoch: int, epochs: int, metrics: dict[str, np.ndarray], new_rows: list[dict]) -> None:
     """The run's files after ``epoch``; the checkpoint first, so that a failed write changes no file
-    (the TensorBoard folders included: the session's first epoch rewrites them)."""
+    (the TensorBoard folders included: the first epoch this process trains rewrites them)."""
     try:
       if (epoch + 1) % self.options.checkpoint_every == 0 or epoch + 1 == epochs:
         checkpoint.save(self.folder.checkpoints, epoch + 1, self.states,
@@ -293,13 +293,6 @@ def train_interleaved(runs: Sequence[Trainable], epochs: int, options: RunOption
     fault.frozen = True
     raise fault
   return True
-
-
-def exploration_baseline(record: dict) -> float | None:
-  """The mean over seeds of the mean episode return of each seed's ν (``config.json``'s
-  ``exploration.mean_episode_return``), or None (no ν, or no complete episode in it)."""
-  values = [v for v in (record.get("exploration") or {}).get("mean_episode_return") or [] if v is not None]
-  return float(np.mean(values)) if values else None
 
 
 def final_state(config: Config, seeds: Sequence[int], exploration: Exploration | None, out_dir: str):

@@ -13,11 +13,10 @@ the seed's last one is not written (a frozen seed repeats its last good row: Ten
 stop there).
 
 **Resume, with nothing read back.** Opening the log writes each seed's folder anew: a new event
-file with the config and the ``kept_rows`` (a run opens it after its session's first epoch, with
-every row so far: the checkpoint's and that epoch's), then the folder's older event files are
-removed. So the folder holds each kept epoch once, whatever
-an earlier session wrote past its checkpoint or left half-written when it was killed, and the rows
-of this session follow. The new file begins with ``tensorboardX``'s purge marker at step 0
+file with the config and the ``kept_rows`` (a run opens it after the first epoch its process
+trains, with every row so far: the checkpoint's and that epoch's), then the folder's older event
+files are removed. So the folder holds each kept epoch once, whatever an earlier process wrote
+past its checkpoint or left half-written when it was killed, and the rows of this process follow. The new file begins with ``tensorboardX``'s purge marker at step 0
 (``purge_step``: a ``SessionLog.START``), so a TensorBoard that reads the folder before the older
 files are gone shows only the new file's events.
 """
