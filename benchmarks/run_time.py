@@ -103,9 +103,10 @@ def time_epochs(config, compiled, states, epochs_at: list[int]):
 
 
 @contextlib.contextmanager
-def exclusive_timing(sync_dir: str, count: int):
+def synced_timing(sync_dir: str, count: int, together: bool = False):
   """With ``sync_dir``: waits until ``count`` processes have reached this point (one file each),
-  then holds an exclusive lock on ``sync_dir/lock`` (so no process compiles or times beside it)."""
+  then holds an exclusive lock on ``sync_dir/lock`` (so no process compiles or times beside it),
+  or, ``together``, times at once with the others (several processes sharing the card)."""
   if not sync_dir:
     yield
     return
@@ -113,7 +114,10 @@ def exclusive_timing(sync_dir: str, count: int):
   os.makedirs(sync_dir, exist_ok=True)
   open(os.path.join(sync_dir, f"ready.{os.getpid()}"), "w").close()
   while len([f for f in os.listdir(sync_dir) if f.startswith("ready.")]) < count:
-    time.sleep(1)
+    time.sleep(0.05 if together else 1)
+  if together:
+    yield
+    return
   with open(os.path.join(sync_dir, "lock"), "w") as lock:
     fcntl.flock(lock, fcntl.LOCK_EX)
     try:
@@ -163,6 +167,9 @@ def main(argv=None) -> int:
                  help="several processes sharing one card: after compiling, wait until --sync-count "
                       "processes have compiled (files in DIR), then time the epochs one process at a time")
   p.add_argument("--sync-count", type=int, default=1)
+  p.add_argument("--sync-together", action="store_true",
+                 help="with --sync-dir: the processes time their epochs at the same time (several runs "
+                      "sharing one card, e.g. under CUDA MPS), not one after another")
   p.add_argument("--out", default=os.path.join(HERE, "results"))
   args = p.parse_args(argv)
   if args.seeds < 1 or args.model_epochs_per_fit < 1 or any(e < 0 for e in args.epochs_at):
@@ -189,8 +196,10 @@ def main(argv=None) -> int:
   compile_s = time.perf_counter() - t0
   to_first_epoch_s = time.time() - start
   epoch_s, first_s, counts = [], None, []
-  with exclusive_timing(args.sync_dir, args.sync_count):
+  with synced_timing(args.sync_dir, args.sync_count, args.sync_together):
+    timed_from = time.time()
     timed = time_epochs(pinned, compiled, states, epochs_at)
+    timed_until = time.time()
   for e, (times, metrics) in zip(epochs_at, timed):
     first_s = times[0] if first_s is None else first_s
     epoch_s.append(times[-1])
@@ -203,7 +212,8 @@ def main(argv=None) -> int:
   r = {"env": args.env, "algo": args.algo, "seeds": args.seeds, "run_min": total_s / 60,
        "to_first_epoch_s": to_first_epoch_s, "init_s": init_s, "compile_s": compile_s,
        "epochs_at": epochs_at, "epoch_s": dict(zip(map(str, epochs_at), epoch_s)),
-       "first_epoch_run_s": first_s, "epoch_counts": dict(zip(map(str, epochs_at), counts)),
+       "first_epoch_run_s": first_s,
+       "timed_span": [timed_from, timed_until], "timed_together": args.sync_together, "epoch_counts": dict(zip(map(str, epochs_at), counts)),
        "num_epochs": config.num_epochs, "model_epochs_per_fit": args.model_epochs_per_fit,
        "compile_cache": args.compile_cache, "exploration": source, "overrides": args.set,
        "config": config.to_dict(), "card": floor.device_slug(dev), "device": dev,
