@@ -25,11 +25,11 @@ def np_mlp(p, names, x, final_linear=True):
 
 
 def np_q(critic, obs, act):
-  p = np_params(critic)["params"]
+  """The twin critic: both critics' layers in one module, with a leading axis of 2."""
+  p = np_params(critic)["params"]["VmapCritic_0"]
   x = np.concatenate([obs, act], -1)
-  q1 = np_mlp(p, ["Dense_0", "Dense_1", "Dense_2"], x)[..., 0]
-  q2 = np_mlp(p, ["Dense_3", "Dense_4", "Dense_5"], x)[..., 0]
-  return np.stack([q1, q2], -1)
+  twin = lambda i: {n: {k: v[i] for k, v in layer.items()} for n, layer in p.items()}
+  return np.stack([np_mlp(twin(i), ["Dense_0", "Dense_1", "Dense_2"], x)[..., 0] for i in range(2)], -1)
 
 
 def np_policy(actor, obs):
@@ -103,6 +103,24 @@ def test_humanoid_log_prob_includes_the_action_scale():
   # against scale 1: 17·ln 2.5 higher where the actions are far from saturation
   _, logp1 = tanh_gaussian_sample(jnp.asarray(mean, jnp.float32), jnp.asarray(log_std, jnp.float32), key)
   np.testing.assert_allclose(np.asarray(logp) - np.asarray(logp1), 17 * np.log(2.5), atol=0.05)
+
+
+def test_twin_critics_are_two_independent_pranz24_critics():
+  """The twin critic's one module holds two critics drawn independently, each layer Xavier-uniform
+  for its own (in, out) with zero biases (pranz24's init; the critics differ, so the min is not
+  trivial)."""
+  nets = Networks(OBS, ACT, 64, deterministic=False)
+  _, critic = nets.init(jax.random.key(3))
+  layers = critic["params"]["VmapCritic_0"]
+  assert sorted(layers) == ["Dense_0", "Dense_1", "Dense_2"]
+  for name, (fan_in, fan_out) in zip(sorted(layers), [(OBS + ACT, 64), (64, 64), (64, 1)]):
+    kernel, bias = np.asarray(layers[name]["kernel"]), np.asarray(layers[name]["bias"])
+    assert kernel.shape == (2, fan_in, fan_out) and bias.shape == (2, fan_out)
+    limit = np.sqrt(6.0 / (fan_in + fan_out))
+    assert np.all(np.abs(kernel) <= limit) and np.all(bias == 0)
+    assert not np.allclose(kernel[0], kernel[1])
+    if fan_in * fan_out >= 1000:  # uniform on ±limit: variance limit²/3
+      np.testing.assert_allclose(kernel.var(axis=(1, 2)), limit ** 2 / 3, rtol=0.15)
 
 
 def test_critic_loss(setup):

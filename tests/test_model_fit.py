@@ -155,6 +155,25 @@ def test_fit_same_with_chunked_and_full_holdout():
   np.testing.assert_allclose(float(ma["model_best_val_score"]), float(mb["model_best_val_score"]), rtol=1e-5)
 
 
+@pytest.mark.parametrize("unroll", [3, 4])
+def test_fit_unroll_does_the_same_steps(unroll):
+  """``model_fit_unroll`` groups the minibatches in trips of the loop: the same steps in the same
+  order (75 minibatches a model epoch, 75 % 4 and 75 % 3 remainders), so the same fit."""
+  _, _, data = linear_system(n=6000)
+  ring = ring_of(data, 6000)
+  outs = []
+  for u in (1, unroll):
+    cfg = config(model_fit_unroll=u, num_epochs_train_model=3)
+    model = model_fit.init_model(cfg, jax.random.key(0), OBS, ACT)
+    outs.append(jax.jit(model_fit.fit, static_argnums=0)(cfg, model, ring, jax.random.key(1)))
+  (a, ma), (b, mb) = outs
+  assert np.array_equal(np.asarray(a.elites), np.asarray(b.elites))
+  for k in ma:
+    np.testing.assert_allclose(float(ma[k]), float(mb[k]), rtol=1e-4, err_msg=k)  # XLA fuses differently
+  for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params)):
+    np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-3, atol=2e-5)  # 225 Adam steps of float32
+
+
 @pytest.mark.parametrize("n,ratio", [(0, 0.2), (1, 0.2), (4, 0.2), (5, 0.2), (101, 0.2), (7, 0.0), (10, 0.35)])
 def test_holdout_split_counts(n, ratio):
   """``holdout_split`` is docs/algorithm.md §1.3's split: the last ⌊n·ratio⌋ shuffled rows are the holdout, and

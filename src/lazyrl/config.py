@@ -111,6 +111,7 @@ class Config:
   improvement_threshold: float = 0.01
   num_epochs_train_model: Optional[int] = None  # cap on model-fit epochs per call; None = patience only
   model_score_chunk: int = 4096         # holdout score in chunks of this many rows, over filled slots only; 0 = all slots at once
+  model_fit_unroll: int = 4             # minibatches per trip of the fit's loop (speed only: the same steps in the same order)
   model_min_logvar: float = -10.0
   model_max_logvar: float = 0.5
 
@@ -133,6 +134,7 @@ class Config:
   sac_target_update_interval: int = 1
   sac_automatic_entropy_tuning: bool = True
   sac_target_entropy: Optional[float] = -1.0  # None = -|A|
+  sac_scan_unroll: int = 4              # SAC updates per trip of a step's update loop (speed only)
   sac_hidden_size: int = 512
   sac_lr: float = 3e-4
   sac_batch_size: int = 256
@@ -467,7 +469,7 @@ def validate(config: Config) -> Config:
               "freq_train_model", "effective_model_rollouts_per_step", "num_epochs_to_retain_sac_buffer",
               "num_sac_updates_per_step", "sac_updates_every_steps", "sac_target_update_interval",
               "sac_hidden_size", "sac_batch_size", "pdam_batch_size", "pdam_action_samples",
-              "mm_num_values", "mm_model_samples"]
+              "mm_num_values", "mm_model_samples", "model_fit_unroll", "sac_scan_unroll"]
   for name in positive:
     need(getattr(c, name) >= 1, f"config field {name!r} must be >= 1, got {getattr(c, name)!r}")
   for name in ("expert_size", "exploration_to_model_buffer", "initial_exploration_steps", "model_score_chunk"):

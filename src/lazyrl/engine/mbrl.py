@@ -327,7 +327,8 @@ def _sac_updates(config, state: TrainingState, acc: Metrics) -> tuple[TrainingSt
   def block(args):
     s, acc, key = args
     key, sub = jax.random.split(key)
-    (s, acc), _ = jax.lax.scan(one, (s, acc), jax.random.split(sub, config.num_sac_updates_per_step))
+    (s, acc), _ = jax.lax.scan(one, (s, acc), jax.random.split(sub, config.num_sac_updates_per_step),
+                               unroll=config.sac_scan_unroll)
     return s, acc, key
 
   ready = ((state.rollouts.size >= config.sac_batch_size)

@@ -244,7 +244,17 @@ def fit(config, model: ModelState, data: replay.Ring, key: jax.Array,
     init = (params, opt_state, jnp.float32(0))
     if extra_loss is not None:
       init += (jnp.float32(0),)
-    out = jax.lax.fori_loop(0, num_batches, minibatch, init)
+    # ``model_fit_unroll`` minibatches a trip of the loop, then the remainder one a trip: the same
+    # steps in the same order, in fewer trips (each trip costs the loop's condition and a launch).
+    unroll = config.model_fit_unroll
+
+    def trip(j, carry):
+      for u in range(unroll):
+        carry = minibatch(j * unroll + u, carry)
+      return carry
+
+    out = jax.lax.fori_loop(0, num_batches // unroll, trip, init)
+    out = jax.lax.fori_loop(num_batches // unroll * unroll, num_batches, minibatch, out)
     count = jnp.maximum(num_batches, 1)
     return out[0], out[1], tuple(x / count for x in out[2:])
 

@@ -20,20 +20,30 @@ def _dense(features: int) -> nn.Dense:
                   bias_init=nn.initializers.zeros)
 
 
+class Critic(nn.Module):
+  """One critic: Linear -> ReLU -> Linear -> ReLU -> Linear(1)."""
+
+  hidden_size: int
+
+  @nn.compact
+  def __call__(self, x: jax.Array) -> jax.Array:
+    h = nn.relu(_dense(self.hidden_size)(x))
+    h = nn.relu(_dense(self.hidden_size)(h))
+    return _dense(1)(h)[..., 0]
+
+
 class QNetwork(nn.Module):
-  """Twin critic: Q_i(s, a) = Linear -> ReLU -> Linear -> ReLU -> Linear(1), i = 1, 2."""
+  """Twin critic Q_i(s, a), i = 1, 2, as one module whose parameters carry a leading axis of 2, so
+  each layer of both critics is one (batched) matmul."""
 
   hidden_size: int
 
   @nn.compact
   def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
     x = jnp.concatenate([obs, action], axis=-1)
-    qs = []
-    for _ in range(2):
-      h = nn.relu(_dense(self.hidden_size)(x))
-      h = nn.relu(_dense(self.hidden_size)(h))
-      qs.append(_dense(1)(h)[..., 0])
-    return jnp.stack(qs, axis=-1)  # (..., 2)
+    twins = nn.vmap(Critic, variable_axes={"params": 0}, split_rngs={"params": True},
+                    in_axes=None, out_axes=-1, axis_size=2)
+    return twins(self.hidden_size)(x)  # (..., 2)
 
 
 class GaussianPolicy(nn.Module):
