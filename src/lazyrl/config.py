@@ -134,7 +134,7 @@ class Config:
   sac_target_update_interval: int = 1
   sac_automatic_entropy_tuning: bool = True
   sac_target_entropy: Optional[float] = -1.0  # None = -|A|
-  sac_scan_unroll: int = 4              # SAC updates per trip of a step's update loop (speed only)
+  sac_scan_unroll: int = 1              # SAC updates per trip of a step's update loop (speed only; docs/running.md)
   sac_hidden_size: int = 512
   sac_lr: float = 3e-4
   sac_batch_size: int = 256
