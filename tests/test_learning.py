@@ -15,18 +15,17 @@ last :data:`LAST` epochs of a run of fixed length (:data:`EPOCHS`), so a run tha
 and falls back does not pass. This task's returns are nearly bimodal (a policy balances for all
 1000 steps or drops the pole within ~250), so one seed relapsing for an epoch costs a learned run
 a few hundred points: the threshold (:data:`THRESHOLD`, 300 for each algorithm) sits well below
-every learned run measured and about nine times above every control. Measured on a 2-core CPU
-(docs/small_tasks.md, "The learning test", has the curves); seeds 0-2 with the batched twin
-critics and the unrolled fit, the other columns before them (the twin critics draw their initial
-parameters differently):
+every learned run on these seeds and about nine times above every control. Measured on a 2-core
+CPU (docs/small_tasks.md, "The learning test", has the curves and the numbers before the batched
+twin critics, which draw the critics' initial parameters differently):
 
-=============  ======  ==========  ==================  ==========  =============================
-algorithm      epochs  seeds 0-2   seeds 0-2, before   seeds 3-5   actor off / model off, before
-=============  ======  ==========  ==================  ==========  =============================
-LAMPS          10      1000.0      892.6               690.5       23.8 / 33.4
-MBPO-SysID     12      779.6       776.7               526.0       25.9 / 18.2
-MBPO           14      679.3       783.2               1000.0      23.4 / 9.8
-=============  ======  ==========  ==================  ==========  =============================
+=============  ======  ==========  =============  ===================================
+algorithm      epochs  seeds 0-2   seeds 3-5      with its actor off / its model off
+=============  ======  ==========  =============  ===================================
+LAMPS          10      1000.0      834.4          23.8 / 17.2
+MBPO-SysID     12      779.6       782.5          25.9 / 12.1
+MBPO           14      679.3       277.6 (fails)  23.4 / 14.2
+=============  ======  ==========  =============  ===================================
 
 **Controls.** ``test_untrained_actor_stays_far_below_the_thresholds`` evaluates LAMPS's initial
 actor (:data:`UNTRAINED_EPISODES` episodes a seed; measured 27.8, and 19.4 on seeds 3-5), which
