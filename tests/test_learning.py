@@ -15,7 +15,7 @@ last :data:`LAST` epochs of a run of fixed length (:data:`EPOCHS`), so a run tha
 and falls back does not pass. This task's returns are nearly bimodal (a policy balances for all
 1000 steps or drops the pole within ~250), so one seed relapsing for an epoch costs a learned run
 a few hundred points: the threshold (:data:`THRESHOLD`, 300 for each algorithm) sits well below
-every learned run on these seeds and about nine times above every control. Measured on a 2-core
+every learned run on its seeds 0-2 and about nine times above every control. Measured on a 2-core
 CPU (docs/small_tasks.md, "The learning test", has the curves and the numbers before the batched
 twin critics, which draw the critics' initial parameters differently):
 
