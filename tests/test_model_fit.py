@@ -158,7 +158,8 @@ def test_fit_same_with_chunked_and_full_holdout():
 @pytest.mark.parametrize("unroll", [3, 4])
 def test_fit_unroll_does_the_same_steps(unroll):
   """``model_fit_unroll`` groups the minibatches in trips of the loop: the same steps in the same
-  order (75 minibatches a model epoch, 75 % 4 and 75 % 3 remainders), so the same fit."""
+  order (75 minibatches a model epoch: 4 leaves 3 to the remainder loop, 3 leaves none), so the
+  same fit."""
   _, _, data = linear_system(n=6000)
   ring = ring_of(data, 6000)
   outs = []
