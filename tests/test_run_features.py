@@ -3,7 +3,8 @@ progress bar (paced, with an epoch that sends nothing to the host), and ``--resu
 
 The runs are ``scripts/train.py`` (its ``main`` in this process) on the tiny pointmaze config of
 ``engine_helpers`` (the cheapest program), 3 seeds. "Equal" compares every ``metrics.csv`` cell
-except the wall-clock ``wall_s`` as text.
+except the wall-clock ``wall_s`` as text; the run with a fault injected, another program,
+to float32 rounding.
 """
 import importlib.util
 import json
@@ -30,6 +31,19 @@ _spec.loader.exec_module(train_script)
 
 SEEDS = [0, 1, 2]
 INJECT = dict(inject_nonfinite_epoch=1, inject_nonfinite_quantity="model_predictions", inject_nonfinite_seed=1)
+
+
+def assert_rows_close(got, want):
+  """Rows of metrics.csv with the same cells, numbers equal to a relative 1e-4."""
+  assert [sorted(r) for r in got] == [sorted(r) for r in want]
+  for g, w in zip(got, want):
+    for k in w:
+      try:
+        a, b = float(g[k]), float(w[k])
+      except ValueError:
+        assert g[k] == w[k], k
+        continue
+      np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6, err_msg=f"{k} at epoch {w.get('epoch')}")
 
 
 def cli(argv, capsys):
@@ -88,10 +102,13 @@ def test_a_diverging_seed_stops_only_itself(reference, base_argv, tmp_path, caps
   rows = csv_cells(os.path.join(out, "metrics.csv"))
   ref = csv_cells(os.path.join(reference, "metrics.csv"))
   assert [(r["seed"], r["epoch"]) for r in rows] == [(str(s), str(e)) for e in range(3) for s in SEEDS]
+  # The injected run is another program, which XLA may fuse differently: its rows match the
+  # uninjected run's to float32 rounding, not bit for bit.
   for seed in ("0", "2"):
-    assert [r for r in rows if r["seed"] == seed] == [r for r in ref if r["seed"] == seed and r["epoch"] != "3"]
+    assert_rows_close([r for r in rows if r["seed"] == seed], [r for r in ref if r["seed"] == seed and r["epoch"] != "3"])
   one = [r for r in rows if r["seed"] == "1"]
-  assert one[0] == [r for r in ref if r["seed"] == "1"][0] and one[0]["frozen"] == "0.0"
+  assert_rows_close(one[:1], [r for r in ref if r["seed"] == "1"][:1])
+  assert one[0]["frozen"] == "0.0"
   for r in one[1:]:  # frozen: its last good row again, with the fault's mask
     assert r["frozen"] == "1.0" and float(r["nonfinite"]) > 0
     assert {k: v for k, v in r.items() if k not in ("epoch", "frozen", "nonfinite")} == \

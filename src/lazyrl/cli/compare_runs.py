@@ -35,7 +35,7 @@ from typing import Mapping, NamedTuple, Sequence
 import numpy as np
 
 from lazyrl.run import metrics_log as lzlog
-from lazyrl.run import plotting
+from lazyrl.run import plotting, rundir
 from lazyrl.run.cli import ArgumentParser, int_at_least
 from lazyrl.util.files import atomic_write_bytes
 
@@ -174,7 +174,7 @@ def exploration_returns(entry: Entry) -> list[float] | None:
   ``exploration.mean_episode_return``), or None unless every folder records one for each seed."""
   values = []
   for folder in entry.folders:
-    got = (folder.meta.get("exploration") or {}).get("mean_episode_return")
+    got = rundir.exploration_returns(folder.meta)
     if not got or any(v is None for v in got):
       return None
     values += [float(v) for v in got]

@@ -66,10 +66,15 @@ def run_record(config: Config, seeds: Sequence[int], exploration: Exploration | 
                           **({"checksums": meta["checksums"]} if "checksums" in meta else {}), **nu}}
 
 
+def exploration_returns(record: dict) -> list:
+  """The mean episode return of each seed's ν (``config.json``'s ``exploration.mean_episode_return``;
+  None for a seed whose ν holds no complete episode), or [] for a run without ν."""
+  return list((record.get("exploration") or {}).get("mean_episode_return") or [])
+
+
 def exploration_baseline(record: dict) -> float | None:
-  """The mean over seeds of the mean episode return of each seed's ν (``config.json``'s
-  ``exploration.mean_episode_return``), or None (no ν, or no complete episode in it)."""
-  values = [v for v in (record.get("exploration") or {}).get("mean_episode_return") or [] if v is not None]
+  """The mean over seeds of :func:`exploration_returns`, or None (no ν, or no complete episode in it)."""
+  values = [v for v in exploration_returns(record) if v is not None]
   return sum(values) / len(values) if values else None
 
 
