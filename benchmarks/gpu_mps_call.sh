@@ -34,7 +34,8 @@ for i in $(seq 1 "$PROCS"); do
   ( python3 benchmarks/run_time.py --env ${ENV:-hopper} --algo ${ALGO:-lamps} --seeds "$SEEDS_EACH" \
       --epochs-at ${EPOCHS_AT:-0 75 149} ${SET:---set mjx_solver=fast} --tag "${tag}_p$i" --out "$D" \
       --sync-dir "$SYNC" --sync-count "$PROCS" --sync-together 2>&1 \
-      | grep --line-buffered -v -i "warp\|warn" | sed -u "s/^/[p$i] /" >>"$LOG" ) &
+      | grep --line-buffered -v -i "warp\|warn" | sed -u "s/^/[p$i] /" >>"$LOG"
+    [ "${PIPESTATUS[0]}" = 0 ] || touch "$SYNC/ready.gone.p$i" ) &  # a process that died counts
 done
 wait
 [ "$mode" = mps ] && echo quit | nvidia-cuda-mps-control

@@ -32,7 +32,9 @@ for r in $RUNS; do
     XLA_FLAGS="${xla:-${XLA_FLAGS:-}}" PYTHONPATH=$path:${PYTHONPATH:-} python3 benchmarks/run_time.py --env ${ENV:-hopper} --algo ${ALGO:-lamps} \
       --seeds $seeds --epochs-at ${EPOCHS_AT:-0 75 149} ${SET:---set mjx_solver=fast} ${extra:+--set $extra} \
       --tag $tag --out "$D" --sync-dir $SYNC --sync-count $n 2>&1 | grep --line-buffered -v -i "warp\|warn" \
-      | sed -u "s/^/[$tag] /" >>"$LOG" ) &
+      | sed -u "s/^/[$tag] /" >>"$LOG"
+    # a process that died before its timing (killed, or a lever that does not load) still counts
+    [ "${PIPESTATUS[0]}" = 0 ] || touch "$SYNC/ready.gone.$tag" ) &
 done
 wait
 grep -h "run_time\]\|^\[.*\] {" "$LOG"

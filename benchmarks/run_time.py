@@ -102,6 +102,14 @@ def time_epochs(config, compiled, states, epochs_at: list[int]):
   return out
 
 
+def announce(sync_dir: str) -> None:
+  """Counts this process in ``sync_dir`` (idempotent). A process that stops before it times, e.g.
+  a lever that does not compile, is counted too (:func:`main`), so the others do not wait for it."""
+  if sync_dir:
+    os.makedirs(sync_dir, exist_ok=True)
+    open(os.path.join(sync_dir, f"ready.{os.getpid()}"), "w").close()
+
+
 @contextlib.contextmanager
 def synced_timing(sync_dir: str, count: int, together: bool = False):
   """With ``sync_dir``: waits until ``count`` processes have reached this point (one file each),
@@ -111,8 +119,7 @@ def synced_timing(sync_dir: str, count: int, together: bool = False):
     yield
     return
   import fcntl
-  os.makedirs(sync_dir, exist_ok=True)
-  open(os.path.join(sync_dir, f"ready.{os.getpid()}"), "w").close()
+  announce(sync_dir)
   while len([f for f in os.listdir(sync_dir) if f.startswith("ready.")]) < count:
     time.sleep(0.05 if together else 1)
   if together:
@@ -140,15 +147,8 @@ def estimate(epochs_at: list[int], epoch_s: list[float], num_epochs: int) -> flo
 
 def main(argv=None) -> int:
   start = process_start()
-  import jax
-  from common import commit, device_name, exploration_for, write_result
-  import floor
-  from lazyrl import config as cfg
   from lazyrl.config import ALGOS
   from lazyrl.envs.registry import env_names
-  from lazyrl.errors import LazyRLError
-  from lazyrl.run import runner
-  from lazyrl.util.cache import enable_compilation_cache
 
   p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   p.add_argument("--env", required=True, choices=env_names())
@@ -172,6 +172,21 @@ def main(argv=None) -> int:
                       "sharing one card, e.g. under CUDA MPS), not one after another")
   p.add_argument("--out", default=os.path.join(HERE, "results"))
   args = p.parse_args(argv)
+  try:
+    return run(args, start)
+  finally:
+    announce(args.sync_dir)
+
+
+def run(args, start: float) -> int:
+  import jax
+  from common import commit, device_name, exploration_for, write_result
+  import floor
+  from lazyrl import config as cfg
+  from lazyrl.errors import LazyRLError
+  from lazyrl.run import runner
+  from lazyrl.util.cache import enable_compilation_cache
+
   if args.seeds < 1 or args.model_epochs_per_fit < 1 or any(e < 0 for e in args.epochs_at):
     print("run_time.py: error: --seeds and --model-epochs-per-fit must be >= 1, --epochs-at >= 0",
           file=sys.stderr)

@@ -326,6 +326,19 @@ def test_run_time_writes_its_estimate(tmp_path):
   assert late["model_epoch"] == pytest.approx(2 * (cfg.epoch_length // cfg.train_interval))
 
 
+def test_a_run_time_process_that_stops_early_does_not_hold_the_others(tmp_path, capsys):
+  """Processes timing one after another wait for --sync-count of them; one that stops before its
+  timing (here a config that does not validate) is counted, so the others go on."""
+  import run_time
+  sync = tmp_path / "sync"
+  argv = ["--env", "pointmaze", "--sync-dir", str(sync), "--sync-count", "2", "--set", "ensemble_size=0"]
+  assert run_time.main(argv) == 2
+  stopped, = sync.glob("ready.*")
+  stopped.rename(sync / "ready.stopped")  # as if another process: this one now times
+  with run_time.synced_timing(str(sync), 2):  # the stopped one and this one: no wait
+    assert (sync / "lock").exists()
+
+
 @pytest.mark.parametrize("argv", [["--env", "pointmaze", "--seeds", "0"],
                                   ["--env", "pointmaze", "--model-epochs-per-fit", "0"]])
 def test_run_time_rejects_bad_input(argv, capsys):
