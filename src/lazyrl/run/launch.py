@@ -30,7 +30,7 @@ from lazyrl.config import Config, make_config, validate
 from lazyrl.datasets.by_name import is_default_name, load_exploration
 from lazyrl.datasets.format import Exploration, stack_seeds
 from lazyrl.errors import LazyRLError
-from lazyrl.run import rundir, runner
+from lazyrl.run import program_cache, rundir, runner
 from lazyrl.run.options import RunOptions
 from lazyrl.util.cache import enable_compilation_cache
 
@@ -206,11 +206,15 @@ def cpu_note(launch: Launch) -> str | None:
 
 def enable_cache(options: RunOptions) -> str | None:
   """JAX's persistent compilation cache of ``options.compile_cache``
-  (:func:`lazyrl.util.cache.enable_compilation_cache`); its directory, or None when off."""
+  (:func:`lazyrl.util.cache.enable_compilation_cache`), and beside its programs the traced init and
+  epoch (:mod:`lazyrl.run.program_cache`, in its ``lazyrl-programs`` folder); its directory, or None
+  when off."""
   path = options.compile_cache
   if path not in (None, "off") and os.path.exists(path) and not os.path.isdir(path):
     raise LazyRLError(f"--compile-cache {path!r} exists and is not a directory")
-  return enable_compilation_cache(path)
+  chosen = enable_compilation_cache(path)
+  program_cache.set_directory(None if chosen is None else os.path.join(chosen, program_cache.FOLDER))
+  return chosen
 
 
 def make_runs(launch: Launch, exploration: Exploration | None, epochs: int | None = None,

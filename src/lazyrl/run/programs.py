@@ -14,7 +14,7 @@ from typing import Sequence
 import jax
 import jax.numpy as jnp
 
-from lazyrl.run import sharding
+from lazyrl.run import program_cache, sharding
 from lazyrl.engine.mbrl import init, lamps_step_seeds
 from lazyrl.config import Config
 from lazyrl.datasets.format import Exploration
@@ -28,13 +28,29 @@ _init_shared = jax.jit(jax.vmap(init, in_axes=(None, 0, None)), static_argnums=0
 _init_per_seed = jax.jit(jax.vmap(init, in_axes=(None, 0, 0)), static_argnums=0)
 
 
+def _init_program(config: Config, exploration: Exploration | None):
+  return _init_per_seed if exploration is not None and exploration.per_seed else _init_shared
+
+
+def _cached_init(config: Config, keys, exploration: Exploration | None):
+  """``(exported, call)`` of the init from :mod:`lazyrl.run.program_cache` (its directory is set)."""
+  return program_cache.program("init", config, functools.partial(_init_program(config, exploration), config),
+                               (keys, exploration))
+
+
 def init_seeds(config: Config, keys: jax.Array, exploration: Exploration | None):
   """The initial states of every seed (``keys`` has one key per seed), jitted: each seed starts from
   its own dataset when ``exploration`` is per seed (:func:`lazyrl.datasets.format.stack_seeds`),
-  else from the one shared dataset."""
-  if exploration is not None and exploration.per_seed:
-    return _init_per_seed(config, keys, exploration)
-  return _init_shared(config, keys, exploration)
+  else from the one shared dataset. With a program cache, the init traced by an earlier process."""
+  if program_cache.directory() is not None and _single_device(keys):
+    return _cached_init(config, keys, exploration)[1](keys, exploration)
+  return _init_program(config, exploration)(config, keys, exploration)
+
+
+def _single_device(x) -> bool:
+  """True unless ``x`` is spread over several devices (a mesh of seeds: traced in-process)."""
+  sharding_ = getattr(x, "sharding", None)
+  return sharding_ is None or len(sharding_.device_set) == 1
 
 
 def init_on(mesh, config: Config, seeds: Sequence[int], exploration: Exploration | None):
@@ -60,6 +76,8 @@ def make_init(config: Config):
 
 def state_shapes(config: Config, seeds: Sequence[int], exploration: Exploration | None):
   """The shapes and dtypes of the seeds' state (``jax.eval_shape`` of their init)."""
+  if program_cache.directory() is not None:
+    return program_cache.result_shapes(_cached_init(config, seed_keys(seeds), exploration)[0])
   return jax.eval_shape(make_init(config), seed_keys(seeds), exploration)
 
 
@@ -75,6 +93,10 @@ def make_epoch(config: Config, mesh=None):
 
 def compile_epoch(config: Config, states, mesh=None):
   """The epoch of :func:`make_epoch` compiled ahead of time for ``states`` (``lower().compile()``)."""
+  if mesh is None and program_cache.directory() is not None:
+    _, call = program_cache.program("epoch", config, functools.partial(lamps_step_seeds, config),
+                                    (states,), donate=(0,))
+    return call.lower(states).compile()
   if mesh is None:
     return epoch_seeds.lower(config, states).compile()
   return sharding.epoch_on_mesh.lower(config, mesh, states).compile()
