@@ -55,6 +55,13 @@ def main(argv=None) -> int:
   if args.seeds < 1:
     print("program_cache.py: error: --seeds must be >= 1", file=sys.stderr)
     return 2
+  from lazyrl import config as cfg
+  from lazyrl.errors import LazyRLError
+  try:
+    config = cfg.make_config(args.env, args.algo, **dict(cfg.parse_override(s) for s in args.set))
+  except LazyRLError as e:
+    print(f"program_cache.py: error: {e}", file=sys.stderr)
+    return 2
   folder = tempfile.mkdtemp(prefix="lazyrl-programs-")
   cmd = [sys.executable, os.path.abspath(__file__), "--env", args.env, "--algo", args.algo, "--seeds",
          str(args.seeds), "--child", folder] + [a for s in args.set for a in ("--set", s)]
@@ -70,6 +77,7 @@ def main(argv=None) -> int:
   import floor
   dev = device_name()
   result = {"env": args.env, "algo": args.algo, "seeds": args.seeds, "overrides": args.set,
+            "config": config.to_dict(),
             "traced": runs[0], "from_files": runs[1], "files": sorted(os.listdir(folder)),
             "device": dev, "card": floor.device_slug(dev), "commit": commit(),
             "date": datetime.date.today().isoformat()}

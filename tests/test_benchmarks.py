@@ -398,3 +398,26 @@ def test_start_time_times_train_py_cold_then_warm(tmp_path):
   for run in (cold, warm):
     assert 0 < run["to_first_epoch_s"] < run["process_s"] and run["epoch_wall_s"] > 0
   assert r["to_first_epoch_warm_s"] == warm["to_first_epoch_s"] < cold["to_first_epoch_s"]
+
+
+def test_program_cache_benchmark_traces_then_reads_the_two_files(tmp_path):
+  import program_cache as bench
+  argv = ["--env", "pointmaze", "--seeds", "2", "--out", str(tmp_path)] + TINY_SET
+  assert bench.main(argv) == 0
+  with open(tmp_path / "program_cache_pointmaze_lamps_2seeds_cpu.json") as f:
+    r = json.load(f)
+  assert sorted(f.split("-")[0] for f in r["files"]) == ["epoch", "init"]
+  assert set(r["traced"]) == set(r["from_files"]) == {"imports", "trace_init", "trace_epoch"}
+  assert r["overrides"] == TINY_SET[1::2] and r["card"] == "cpu"
+
+
+def test_program_cache_benchmark_rejects_bad_input(capsys):
+  import program_cache as bench
+  assert bench.main(["--env", "pointmaze", "--seeds", "0"]) == 2
+  assert "program_cache.py: error:" in capsys.readouterr().err
+
+
+def test_program_cache_benchmark_names_a_bad_env(capsys):
+  import program_cache as bench
+  assert bench.main(["--env", "nope"]) == 2
+  assert "program_cache.py: error:" in capsys.readouterr().err
