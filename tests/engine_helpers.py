@@ -21,9 +21,10 @@ TINY = dict(num_steps=200, epoch_length=20, episode_length=15, freq_train_model=
             exploration_to_model_buffer=10, initial_exploration_steps=10, num_eval_episodes=2,
             sac_batch_size=16, model_batch_size=16, rollout_schedule=(1, 3, 1, 3),
             num_epochs_train_model=3, model_fit_unroll=1)
-# model_fit_unroll=1: the tests compare runs of different programs bitwise (a fault injected in one
-# seed leaves the others' numbers as they were), and XLA fuses an unrolled fit's steps by their
-# context, so two programs would differ in the last bits; test_model_fit.py tests the unrolled fit.
+# model_fit_unroll=1: some tests compare runs of different programs bitwise (LAMPS-MM with
+# mm_weight=0 against LAMPS, tests/test_lamps_mm.py), and XLA fuses an unrolled fit's steps by
+# their context, so with the default unroll the two programs differ in the last bits (the actor
+# loss by 8e-8 relative); test_model_fit.py tests the unrolled fit.
 
 
 def tiny_config(env: str = "halfcheetah", algo: str = "lamps", **overrides) -> lazyrl.Config:
