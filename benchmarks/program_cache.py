@@ -22,10 +22,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def child(env: str, algo: str, seeds: int, overrides: list[str], folder: str) -> dict[str, float]:
   t0 = time.perf_counter()
-  import functools
   from common import exploration_for
   from lazyrl import config as cfg
-  from lazyrl.engine.mbrl import lamps_step_seeds
   from lazyrl.run import program_cache, programs
   imports = time.perf_counter() - t0
   program_cache.set_directory(folder)
@@ -35,8 +33,7 @@ def child(env: str, algo: str, seeds: int, overrides: list[str], folder: str) ->
   like = programs.state_shapes(config, range(seeds), ex)
   init_s = time.perf_counter() - t0
   t0 = time.perf_counter()
-  _, call = program_cache.program("epoch", config, functools.partial(lamps_step_seeds, config), (like,), donate=(0,))
-  call.trace(like).lower()
+  programs.cached_epoch(config, like)[1].trace(like).lower()  # what compile_epoch lowers, not compiled
   return {"imports": imports, "trace_init": init_s, "trace_epoch": time.perf_counter() - t0}
 
 

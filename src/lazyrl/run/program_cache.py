@@ -76,9 +76,7 @@ def _read(path: str) -> export.Exported | None:
   try:
     with open(path, "rb") as f:
       got = pickle.load(f)
-  except FileNotFoundError:
-    return None
-  except Exception:  # pylint: disable=broad-except  # a damaged or foreign file: export again
+  except Exception:  # pylint: disable=broad-except  # none yet, or a damaged or foreign file: export again
     return None
   return got if isinstance(got, export.Exported) else None
 

@@ -28,13 +28,13 @@ _init_shared = jax.jit(jax.vmap(init, in_axes=(None, 0, None)), static_argnums=0
 _init_per_seed = jax.jit(jax.vmap(init, in_axes=(None, 0, 0)), static_argnums=0)
 
 
-def _init_program(config: Config, exploration: Exploration | None):
+def _init_program(exploration: Exploration | None):
   return _init_per_seed if exploration is not None and exploration.per_seed else _init_shared
 
 
 def _cached_init(config: Config, keys, exploration: Exploration | None):
   """``(exported, call)`` of the init from :mod:`lazyrl.run.program_cache` (its directory is set)."""
-  return program_cache.program("init", config, functools.partial(_init_program(config, exploration), config),
+  return program_cache.program("init", config, functools.partial(_init_program(exploration), config),
                                (keys, exploration))
 
 
@@ -44,7 +44,7 @@ def init_seeds(config: Config, keys: jax.Array, exploration: Exploration | None)
   else from the one shared dataset. With a program cache, the init traced by an earlier process."""
   if program_cache.directory() is not None and _single_device(keys):
     return _cached_init(config, keys, exploration)[1](keys, exploration)
-  return _init_program(config, exploration)(config, keys, exploration)
+  return _init_program(exploration)(config, keys, exploration)
 
 
 def _single_device(x) -> bool:
@@ -91,12 +91,17 @@ def make_epoch(config: Config, mesh=None):
   return functools.partial(epoch_seeds, config)
 
 
+def cached_epoch(config: Config, states):
+  """``(exported, call)`` of the epoch from :mod:`lazyrl.run.program_cache` (its directory is set),
+  ``states`` donated."""
+  return program_cache.program("epoch", config, functools.partial(lamps_step_seeds, config), (states,),
+                               donate=(0,))
+
+
 def compile_epoch(config: Config, states, mesh=None):
   """The epoch of :func:`make_epoch` compiled ahead of time for ``states`` (``lower().compile()``)."""
   if mesh is None and program_cache.directory() is not None:
-    _, call = program_cache.program("epoch", config, functools.partial(lamps_step_seeds, config),
-                                    (states,), donate=(0,))
-    return call.lower(states).compile()
+    return cached_epoch(config, states)[1].lower(states).compile()
   if mesh is None:
     return epoch_seeds.lower(config, states).compile()
   return sharding.epoch_on_mesh.lower(config, mesh, states).compile()
