@@ -88,7 +88,9 @@ def main(argv=None) -> int:
         t0 = time.time()
         path = by_name.default_dataset_path(env)
         _, meta = exploration.read_exploration_file(path, env)
-        row.update(dataset_path=path, dataset_samples=meta["count"],
+        home = os.path.expanduser("~")  # the JSON names no machine's home folder
+        shown = "~" + path[len(home):] if path.startswith(home + os.sep) else path
+        row.update(dataset_path=shown, dataset_samples=meta["count"],
                    dataset_mean_episode_return=round(meta["dataset_mean_episode_return"], 2),
                    dataset_episodes=meta["dataset_episodes"], dataset_checksum=meta["checksum"],
                    dataset_seconds=round(time.time() - t0, 1))
