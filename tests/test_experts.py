@@ -385,3 +385,112 @@ def test_train_expert_sac_keeps_the_best_policy_from_brax_checkpoints(monkeypatc
 def test_train_expert_rejects_unknown_trainer():
   with pytest.raises(ExplorationError, match="unknown trainer 'td3'; valid choices: ppo, sac"):
     expert_training.train_expert("hopper", trainer="td3")
+
+
+def test_warm_start_params_hold_the_experts_policy_and_normaliser():
+  """--init-from: Brax's ``restore_params`` built from the shipped (PPO) ant expert hold its policy
+  leaves unchanged and a running-statistics state whose mean and std are the expert's, counted as
+  its training steps, with summed_variance = std² · count (Welford's sum, closed form)."""
+  from brax.training.acme import running_statistics
+  ex = experts.load_expert("ant")
+  stats, policy, value = expert_training.warm_start_params(
+      ex, "ant", "ppo", expert_training.PPO_HPARAMS["ant"])
+  assert value is None
+  assert isinstance(stats, running_statistics.RunningStatisticsState)
+  steps = ex.description["training"]["steps"]
+  assert int(stats.count) == steps
+  np.testing.assert_array_equal(np.asarray(stats.mean), np.asarray(ex.params[0].mean))
+  np.testing.assert_array_equal(np.asarray(stats.std), np.asarray(ex.params[0].std))
+  np.testing.assert_allclose(np.asarray(stats.summed_variance, np.float64) / steps,
+                             np.asarray(ex.params[0].std, np.float64) ** 2, rtol=1e-6)
+  for a, b in zip(jax.tree_util.tree_leaves(policy), jax.tree_util.tree_leaves(ex.params[1])):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  # one more batch moves the state as Brax's own update does: the mean barely, at this count
+  obs = jnp.ones((4, ex.description["observation_size"]))
+  moved = running_statistics.update(stats, obs)
+  assert int(moved.count) == steps + 4
+  np.testing.assert_allclose(np.asarray(moved.mean), np.asarray(stats.mean), atol=1e-5)
+
+
+@pytest.mark.parametrize("env, trainer, match", [
+    ("ant", "sac", "continues PPO trainings only, not SAC"),
+    ("hopper", "ppo", "made for env 'ant', not 'hopper'"),
+])
+def test_warm_start_params_refuse_what_they_cannot_continue(env, trainer, match):
+  with pytest.raises(ExplorationError, match=match):
+    expert_training.warm_start_params(experts.load_expert("ant"), env, trainer,
+                                      expert_training.PPO_HPARAMS["ant"])
+
+
+def test_warm_start_params_refuse_a_sac_expert():
+  with pytest.raises(ExplorationError, match="a SAC expert; --init-from needs a PPO one"):
+    expert_training.warm_start_params(experts.load_expert("hopper"), "hopper", "ppo",
+                                      expert_training.PPO_HPARAMS["hopper"])
+
+
+def test_train_expert_init_from_restores_the_policy_and_records_where_it_started(monkeypatch):
+  """train_expert(init_from=...) hands Brax's ppo.train the expert as ``restore_params`` with a
+  fresh value function, and the description names the expert and counts the steps before."""
+  from brax.training.agents.ppo import train as ppo
+  ex = experts.load_expert("ant")
+  seen = {}
+
+  def fake_train(environment, progress_fn, policy_params_fn, seed, **kw):
+    seen.update(kw)
+    restored = kw["restore_params"]
+    progress_fn(0, {"eval/episode_reward": 1.0, "eval/episode_reward_std": 0.0})
+    policy_params_fn(0, None, (restored[0], restored[1], None))
+    policy_params_fn(1000, None, (restored[0], restored[1], None))
+    progress_fn(1000, {"eval/episode_reward": 5.0, "eval/episode_reward_std": 1.0})
+    return None, None, {}
+
+  monkeypatch.setattr(ppo, "train", fake_train)
+  monkeypatch.setattr(expert_training.registry, "make_env", lambda *a, **k: object())
+  params, desc = expert_training.train_expert("ant", num_timesteps=1000, epoch_steps=1000,
+                                              eval_episodes=10, init_from=ex)
+  assert seen["restore_value_fn"] is False and seen["restore_params"][2] is None
+  for a, b in zip(jax.tree_util.tree_leaves(params[1]), jax.tree_util.tree_leaves(ex.params[1])):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  before = ex.description["training"]
+  assert desc["training"]["init_from"] == dict(params_sha256=ex.checksum, steps=before["steps"],
+                                               return_mean=ex.description["evaluation"]["return_mean"])
+  assert desc["training"]["steps_before"] == before.get("steps_before", 0) + before["steps"]
+  assert desc["training"]["steps"] == 1000
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--expert", "shipped", "--out", "x.npz"], "only apply when training"),
+    (["--trainer", "sac", "--train-only"], "--init-from continues PPO trainings only; --trainer is sac"),
+])
+def test_make_exploration_init_from_bad_input(cli, capsys, tmp_path, extra, match):
+  code = cli.main(["--env", "ant", "--init-from", "shipped", "--expert-out", str(tmp_path / "e")] + extra)
+  err = capsys.readouterr().err.strip()
+  assert code == 2 and len(err.splitlines()) == 1 and match in err
+  assert not (tmp_path / "e").exists()
+
+
+def test_a_continued_training_keeps_its_start_when_nothing_beats_it(monkeypatch):
+  """With init_from, the step-0 evaluation (Brax evaluates the restored policy before its first
+  update) is a candidate: when every later evaluation is lower, the start is what is kept."""
+  from brax.training.agents.ppo import train as ppo
+  ex = experts.load_expert("ant")
+  worse = jax.tree_util.tree_map(jnp.zeros_like, ex.params[1])
+  kept = []
+
+  def fake_train(environment, progress_fn, policy_params_fn, seed, **kw):
+    restored = kw["restore_params"]
+    progress_fn(0, {"eval/episode_reward": 9.0, "eval/episode_reward_std": 0.0})
+    policy_params_fn(0, None, (restored[0], restored[1], None))
+    policy_params_fn(1000, None, (restored[0], worse, None))
+    progress_fn(1000, {"eval/episode_reward": 5.0, "eval/episode_reward_std": 1.0})
+    return None, None, {}
+
+  monkeypatch.setattr(ppo, "train", fake_train)
+  monkeypatch.setattr(expert_training.registry, "make_env", lambda *a, **k: object())
+  params, desc = expert_training.train_expert(
+      "ant", num_timesteps=1000, epoch_steps=1000, eval_episodes=10, init_from=ex,
+      checkpoint_fn=lambda p, d: kept.append(d["evaluation"]["return_mean"]))
+  assert kept == [9.0] and desc["evaluation"]["return_mean"] == 9.0 and desc["training"]["steps"] == 0
+  assert [h[1] for h in desc["training"]["history"]] == [9.0, 5.0]
+  for a, b in zip(jax.tree_util.tree_leaves(params[1]), jax.tree_util.tree_leaves(ex.params[1])):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

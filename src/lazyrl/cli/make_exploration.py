@@ -4,6 +4,7 @@
   python scripts/make_exploration.py --env ant --expert shipped --out ant.npz # the packaged expert
   python scripts/make_exploration.py --env ant --expert DIR --samples 11000 --seed 3 --out ant.npz
   python scripts/make_exploration.py --env ant --train-only --expert-out experts/ant --minutes 5
+  python scripts/make_exploration.py --env ant --train-only --init-from shipped --expert-out OUT --minutes 5
   python scripts/make_exploration.py --env ant --check ant.npz               # validate a dataset
   python scripts/make_exploration.py --env pointmaze --out maze.npz          # D4RL-style maze data
 
@@ -39,6 +40,9 @@ def parse_args(argv):
   p.add_argument("--overwrite", action="store_true", help="replace an existing --out / --expert-out")
   p.add_argument("--expert-out", help="folder to save a trained expert in (default experts/<env>)")
   p.add_argument("--train-only", action="store_true", help="train and save the expert, collect nothing")
+  p.add_argument("--init-from", metavar="EXPERT", default=None,
+                 help="continue the PPO training of this expert (folder, or 'shipped'): its policy and "
+                      "observation normaliser start the training, the value function starts afresh")
   p.add_argument("--minutes", type=positive_float("--minutes"), default=None,
                  help="wall-clock training budget (stops at the first evaluation that would overrun it)")
   p.add_argument("--timesteps", type=int_at_least("--timesteps", 1), default=None,
@@ -145,16 +149,22 @@ def main(argv=None) -> int:
     if args.env not in experts.EXPERT_ENVS:
       raise UsageError(f"env {args.env!r} has no expert recipe; choices: {', '.join(experts.EXPERT_ENVS)}")
     training = args.expert is None
-    if not training and (args.train_only or args.expert_out or args.minutes or args.timesteps
+    if not training and (args.train_only or args.expert_out or args.init_from or args.minutes or args.timesteps
                          or args.num_envs or args.ppo_overrides or args.sac_overrides
                          or args.epoch_steps or args.trainer or args.mjx_solver != "brax"):
-      raise UsageError("--train-only/--expert-out/--minutes/--timesteps/--num-envs/--trainer/"
+      raise UsageError("--train-only/--expert-out/--init-from/--minutes/--timesteps/--num-envs/--trainer/"
                        "--ppo-overrides/--sac-overrides/--epoch-steps/--mjx-solver only apply when "
                        "training (without --expert)")
     trainer = args.trainer or expert_training.DEFAULT_TRAINER.get(args.env, "ppo")
     if trainer not in expert_training.TRAINERS:
       raise UsageError(f"unknown --trainer {trainer!r}; valid choices: {', '.join(expert_training.TRAINERS)}")
     overrides = _trainer_overrides(args, trainer) if training else None
+    init_from = None
+    if args.init_from:
+      if trainer != "ppo":
+        raise UsageError(f"--init-from continues PPO trainings only; --trainer is {trainer}")
+      init_from = experts.load_expert(args.env if args.init_from == "shipped" else args.init_from,
+                                      env=args.env)
     if args.train_only and args.out:
       raise UsageError("--train-only collects no dataset; drop --out")
     if not args.train_only and not args.out:
@@ -183,7 +193,7 @@ def main(argv=None) -> int:
           args.env, seed=args.seed, minutes=args.minutes, num_timesteps=args.timesteps,
           backend=args.backend, overrides=overrides, eval_episodes=args.eval_episodes or 128,
           epoch_steps=args.epoch_steps, checkpoint_fn=checkpoint, command=command,
-          mjx_solver=args.mjx_solver, trainer=trainer)
+          mjx_solver=args.mjx_solver, trainer=trainer, init_from=init_from)
       experts.save_expert(expert_out, params, desc)
       ev = desc["evaluation"]
       print(f"expert {args.env}: return {ev['return_mean']:.1f} ± {ev['return_std']:.1f} over "
@@ -216,10 +226,10 @@ def main(argv=None) -> int:
 
 
 def _pointmaze(args, exploration) -> int:
-  if (args.expert or args.train_only or args.expert_out or args.minutes or args.timesteps or args.num_envs
-      or args.trainer or args.ppo_overrides or args.sac_overrides):
+  if (args.expert or args.train_only or args.expert_out or args.init_from or args.minutes or args.timesteps
+      or args.num_envs or args.trainer or args.ppo_overrides or args.sac_overrides):
     raise UsageError("pointmaze has no expert: its dataset comes from lazyrl.datasets.maze_waypoints; drop "
-                     "--expert/--train-only/--expert-out/--minutes/--timesteps/--num-envs/--trainer/"
+                     "--expert/--train-only/--expert-out/--init-from/--minutes/--timesteps/--num-envs/--trainer/"
                      "--ppo-overrides/--sac-overrides")
   if not args.out:
     raise UsageError("--out FILE is required")

@@ -132,7 +132,8 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
                  epoch_steps: int | None = None,
                  checkpoint_fn: Callable[[tuple, dict], None] | None = None,
                  command: str = "", mjx_solver: str = "brax",
-                 trainer: str = "ppo") -> tuple[tuple[Any, Any], dict[str, Any]]:
+                 trainer: str = "ppo", init_from: experts.Expert | None = None
+                 ) -> tuple[tuple[Any, Any], dict[str, Any]]:
   """Trains an expert for ``env`` with Brax's own trainer: ``brax.training.agents.ppo.train``
   (``trainer="ppo"``, hyperparameters :data:`PPO_HPARAMS`) or ``brax.training.agents.sac.train``
   (``trainer="sac"``, :data:`SAC_HPARAMS`); ``overrides`` replace preset arguments.
@@ -152,6 +153,14 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   the description records it. Datasets are always rolled out in the default env, so an expert
   trained with ``"fast"`` should be re-evaluated there (``benchmarks/expert_returns.py``).
 
+  ``init_from`` (PPO only) continues the training of an earlier PPO expert of ``env`` of the same
+  network (:func:`warm_start_params`): its policy and observation normaliser are the start, the
+  value function and Adam's moments start afresh (an expert keeps neither); the evaluation at step 0,
+  of the start itself, competes for the kept policy, so a continued training never keeps a worse
+  one. The description's
+  ``training.init_from`` names it, and ``training.steps_before`` counts the env steps of the
+  trainings before this one (Brax's step counter, ``steps`` and ``history``, restart at 0).
+
   Returns ``(params, description)``: ``params = (normalizer, policy_params)`` and the JSON
   description for :func:`lazyrl.datasets.experts.save_expert` (network, evaluation, training record).
   """
@@ -164,6 +173,7 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
     raise ExplorationError(f"eval_episodes must be >= 10, got {eval_episodes}")
   hp = dict(presets[env])
   hp.update(overrides or {})
+  restore = warm_start_params(init_from, env, trainer, hp) if init_from is not None else None
   if num_timesteps is not None:
     hp["num_timesteps"] = int(num_timesteps)
   if trainer == "ppo":
@@ -178,7 +188,8 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   base_desc = dict(env=env, algo=trainer, backend=backend, network=net)
   t0 = time.time()
   deadline = t0 + 60.0 * minutes if minutes else None
-  st: dict[str, Any] = dict(params=None, step=0, last=t0, epoch=0.0, history=[])
+  st: dict[str, Any] = dict(params=None if restore is None else restore[:2], step=0, last=t0,
+                            epoch=0.0, history=[])
   ckpt_dir = None
 
   def record(step, metrics):
@@ -193,6 +204,12 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
                  brax_version=experts.brax_version(),
                  date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                  budget_minutes=minutes, mjx_solver=mjx_solver, history=st["history"])
+    if init_from is not None:
+      before = init_from.description.get("training", {})
+      train.update(init_from=dict(params_sha256=init_from.checksum,
+                                  return_mean=init_from.description["evaluation"]["return_mean"],
+                                  steps=int(before.get("steps", 0))),
+                   steps_before=int(before.get("steps_before", 0)) + int(before.get("steps", 0)))
     return dict(base_desc, evaluation=ev, training=train)
 
   def policy_params_fn(step, make_policy, params):
@@ -211,8 +228,8 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
         f"{(now - t0) / 60:5.2f} min")
     if ckpt_dir is not None and step > 0:
       st["params"] = _read_brax_checkpoint(ckpt_dir, int(step))
-    if step == 0 or st["params"] is None:
-      return
+    if (step == 0 and restore is None) or st["params"] is None:
+      return  # (a continued training's step 0 is its start, a candidate like any other)
     if "desc" not in st or ret >= st["desc"]["evaluation"]["return_mean"]:  # keep the best
       st["desc"], st["best"] = record(step, metrics), st["params"]
       if checkpoint_fn is not None:
@@ -228,6 +245,8 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
     if trainer == "ppo":
       from brax.training.agents.ppo import train as ppo  # pylint: disable=import-outside-toplevel
       run = functools.partial(ppo.train, policy_params_fn=policy_params_fn)
+      if restore is not None:
+        run = functools.partial(run, restore_params=restore, restore_value_fn=False)
     else:
       import tempfile  # pylint: disable=import-outside-toplevel
       from brax.training.agents.sac import train as sac  # pylint: disable=import-outside-toplevel
@@ -241,6 +260,41 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   if "desc" not in st:
     raise ExplorationError(f"training of {env} produced no evaluated policy")
   return st["best"], st["desc"]
+
+
+def warm_start_params(expert: experts.Expert, env: str, trainer: str,
+                      hp: Mapping[str, Any]) -> tuple[Any, Any, None]:
+  """``restore_params`` for ``brax.training.agents.ppo.train`` that continue ``expert``'s training:
+  ``(normalizer, policy, None)`` with ``restore_value_fn=False``. The normaliser is Brax's running
+  statistics state holding the expert's mean and std, weighted as ``expert``'s training steps (its
+  count), so that new observations move it as they would have moved the original one.
+  """
+  from brax.training import types as brax_types  # pylint: disable=import-outside-toplevel
+  from brax.training.acme import running_statistics, specs  # pylint: disable=import-outside-toplevel
+
+  desc = expert.description
+  where = expert.path or desc.get("env", "expert")
+  if trainer != "ppo":
+    raise ExplorationError(f"--init-from continues PPO trainings only, not {trainer.upper()}")
+  if desc.get("env") != env:
+    raise ExplorationError(f"{where}: expert was made for env {desc.get('env')!r}, not {env!r}")
+  if desc.get("algo") != "ppo":
+    raise ExplorationError(f"{where}: a {str(desc.get('algo')).upper()} expert; --init-from needs a PPO one")
+  net = dict(experts.NETWORKS["ppo"], normalize_observations=bool(hp["normalize_observations"]))
+  if dict(desc.get("network", {})) != net:
+    raise ExplorationError(f"{where}: its network {desc.get('network')} is not the PPO trainer's {net}")
+  normalizer, policy = expert.params
+  stats = running_statistics.init_state(
+      specs.Array((int(desc["observation_size"]),), jnp.dtype("float32")),
+      std_eps=hp.get("normalize_observations_std_eps", 0.0),
+      mode=hp.get("normalize_observations_mode", "welford"))
+  if normalizer is not None:
+    count = max(1, int(desc.get("training", {}).get("steps", 1)))
+    mean = jnp.asarray(normalizer.mean, stats.mean.dtype)
+    std = jnp.asarray(normalizer.std, stats.std.dtype)
+    stats = stats.replace(mean=mean, std=std, summed_variance=std * std * count,
+                          count=brax_types.UInt64(hi=count >> 32, lo=count & 0xFFFFFFFF))
+  return stats, policy, None
 
 
 def _read_brax_checkpoint(directory: str, step: int) -> tuple[Any, Any]:
