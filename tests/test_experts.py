@@ -428,24 +428,33 @@ def test_warm_start_params_refuse_a_sac_expert():
                                       expert_training.PPO_HPARAMS["hopper"])
 
 
-def test_train_expert_init_from_restores_the_policy_and_records_where_it_started(monkeypatch):
-  """train_expert(init_from=...) hands Brax's ppo.train the expert as ``restore_params`` with a
-  fresh value function, and the description names the expert and counts the steps before."""
+def _stub_ppo(monkeypatch, script):
+  """Replaces Brax's ppo.train (and the env) by a stand-in that records its arguments and plays
+  ``script``, a list of (step, return, policy): as Brax does, the restored state's evaluation at
+  step 0, then per later step policy_params_fn (the restored normaliser and value with ``policy``,
+  None meaning the restored one) before that step's evaluation. Returns the recorded arguments."""
   from brax.training.agents.ppo import train as ppo
-  ex = experts.load_expert("ant")
   seen = {}
 
   def fake_train(environment, progress_fn, policy_params_fn, seed, **kw):
     seen.update(kw)
     restored = kw["restore_params"]
-    progress_fn(0, {"eval/episode_reward": 1.0, "eval/episode_reward_std": 0.0})
-    policy_params_fn(0, None, (restored[0], restored[1], None))
-    policy_params_fn(1000, None, (restored[0], restored[1], None))
-    progress_fn(1000, {"eval/episode_reward": 5.0, "eval/episode_reward_std": 1.0})
+    for step, ret, policy in script:
+      if step > 0:
+        policy_params_fn(step, None, (restored[0], restored[1] if policy is None else policy, restored[2]))
+      progress_fn(step, {"eval/episode_reward": ret, "eval/episode_reward_std": 0.0})
     return None, None, {}
 
   monkeypatch.setattr(ppo, "train", fake_train)
   monkeypatch.setattr(expert_training.registry, "make_env", lambda *a, **k: object())
+  return seen
+
+
+def test_train_expert_init_from_restores_the_policy_and_records_where_it_started(monkeypatch):
+  """train_expert(init_from=...) hands Brax's ppo.train the expert as ``restore_params`` with a
+  fresh value function, and the description names the expert and counts the steps before."""
+  ex = experts.load_expert("ant")
+  seen = _stub_ppo(monkeypatch, [(0, 1.0, None), (1000, 5.0, None)])
   params, desc = expert_training.train_expert("ant", num_timesteps=1000, epoch_steps=1000,
                                               eval_episodes=10, init_from=ex)
   assert seen["restore_value_fn"] is False and seen["restore_params"][2] is None
@@ -453,7 +462,8 @@ def test_train_expert_init_from_restores_the_policy_and_records_where_it_started
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
   before = ex.description["training"]
   assert desc["training"]["init_from"] == dict(params_sha256=ex.checksum, steps=before["steps"],
-                                               return_mean=ex.description["evaluation"]["return_mean"])
+                                               return_mean=ex.description["evaluation"]["return_mean"],
+                                               value_function="fresh")  # the shipped ant keeps none
   assert desc["training"]["steps_before"] == before.get("steps_before", 0) + before["steps"]
   assert desc["training"]["steps"] == 1000
 
@@ -472,21 +482,10 @@ def test_make_exploration_init_from_bad_input(cli, capsys, tmp_path, extra, matc
 def test_a_continued_training_keeps_its_start_when_nothing_beats_it(monkeypatch):
   """With init_from, the step-0 evaluation (Brax evaluates the restored policy before its first
   update) is a candidate: when every later evaluation is lower, the start is what is kept."""
-  from brax.training.agents.ppo import train as ppo
   ex = experts.load_expert("ant")
   worse = jax.tree_util.tree_map(jnp.zeros_like, ex.params[1])
   kept = []
-
-  def fake_train(environment, progress_fn, policy_params_fn, seed, **kw):
-    restored = kw["restore_params"]
-    progress_fn(0, {"eval/episode_reward": 9.0, "eval/episode_reward_std": 0.0})
-    policy_params_fn(0, None, (restored[0], restored[1], None))
-    policy_params_fn(1000, None, (restored[0], worse, None))
-    progress_fn(1000, {"eval/episode_reward": 5.0, "eval/episode_reward_std": 1.0})
-    return None, None, {}
-
-  monkeypatch.setattr(ppo, "train", fake_train)
-  monkeypatch.setattr(expert_training.registry, "make_env", lambda *a, **k: object())
+  _stub_ppo(monkeypatch, [(0, 9.0, None), (1000, 5.0, worse)])
   params, desc = expert_training.train_expert(
       "ant", num_timesteps=1000, epoch_steps=1000, eval_episodes=10, init_from=ex,
       checkpoint_fn=lambda p, d: kept.append(d["evaluation"]["return_mean"]))
@@ -494,3 +493,74 @@ def test_a_continued_training_keeps_its_start_when_nothing_beats_it(monkeypatch)
   assert [h[1] for h in desc["training"]["history"]] == [9.0, 5.0]
   for a, b in zip(jax.tree_util.tree_leaves(params[1]), jax.tree_util.tree_leaves(ex.params[1])):
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def _ppo_state(env: str, seed: int):
+  """A PPO training's (running-statistics normaliser, policy, value) for ``env``, as Brax's
+  ppo.train hands them to policy_params_fn (fresh networks, normaliser updated on random rows)."""
+  from brax.training.acme import running_statistics, specs
+  ex = experts.load_expert(env)
+  nets, _ = experts._networks(experts._network_key(ex.description))  # pylint: disable=protected-access
+  k1, k2, k3 = jax.random.split(jax.random.PRNGKey(seed), 3)
+  obs = ex.description["observation_size"]
+  stats = running_statistics.init_state(specs.Array((obs,), jnp.float32))
+  stats = running_statistics.update(stats, jax.random.normal(k3, (37, obs)) * 2.0 + 1.0)
+  return stats, nets.policy_network.init(k1), nets.value_network.init(k2)
+
+
+def test_a_ppo_expert_saved_with_its_value_function_continues_from_all_of_it(tmp_path, monkeypatch):
+  """save_expert with (normaliser, policy, value) writes the resume file, expert.json names its
+  checksum, and warm_start_params then restores the value function and the normaliser's running
+  sums exactly (restore_value_fn=True); the policy file and the expert itself are unchanged by it."""
+  stats, policy, value = _ppo_state("ant", 3)
+  desc = dict(experts.load_expert("ant").description)
+  desc.pop("params_sha256")
+  experts.save_expert(tmp_path / "e", (stats, policy), desc)
+  without = (tmp_path / "e" / experts.PARAMS_FILE).read_bytes()
+  sha = experts.save_expert(tmp_path / "e", (stats, policy, value), desc)
+  assert (tmp_path / "e" / experts.PARAMS_FILE).read_bytes() == without
+  ex = experts.load_expert(tmp_path / "e", env="ant")
+  assert ex.checksum == sha and ex.description["resume"]["file"] == experts.RESUME_FILE
+  sums, restored_value = experts.load_resume(ex)
+  for a, b in zip(jax.tree_util.tree_leaves(restored_value), jax.tree_util.tree_leaves(value)):
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+  got, got_policy, got_value = expert_training.warm_start_params(
+      ex, "ant", "ppo", expert_training.PPO_HPARAMS["ant"])
+  assert int(got.count) == int(stats.count) == 37
+  for k in ("mean", "std", "summed_variance"):
+    np.testing.assert_array_equal(np.asarray(getattr(got, k)), np.asarray(getattr(stats, k)))
+  assert got_value is not None
+  seen = _stub_ppo(monkeypatch, [(0, 1.0, None)])
+  params, desc2 = expert_training.train_expert("ant", num_timesteps=1000, epoch_steps=1000,
+                                               eval_episodes=10, init_from=ex)
+  assert seen["restore_value_fn"] is True and len(params) == 3
+  assert desc2["training"]["init_from"]["value_function"] == "restored"
+
+
+def test_an_expert_saved_without_a_value_function_drops_a_stale_resume_entry(tmp_path):
+  stats, policy, value = _ppo_state("ant", 4)
+  desc = dict(experts.load_expert("ant").description)
+  experts.save_expert(tmp_path / "e", (stats, policy, value), desc)
+  assert "resume" in json.loads((tmp_path / "e" / experts.DESCRIPTION_FILE).read_text())
+  experts.save_expert(tmp_path / "e", (stats, policy), desc)
+  ex = experts.load_expert(tmp_path / "e", env="ant")
+  assert "resume" not in ex.description and experts.load_resume(ex) is None
+
+
+@pytest.mark.parametrize("damage, match", [
+    ("flip", "checksum mismatch \\(the resume file is corrupted or was edited\\)"),
+    ("delete", "resume file does not exist or is unreadable"),
+])
+def test_a_damaged_resume_file_fails_in_one_line(tmp_path, damage, match):
+  stats, policy, value = _ppo_state("ant", 5)
+  experts.save_expert(tmp_path / "e", (stats, policy, value), dict(experts.load_expert("ant").description))
+  path = tmp_path / "e" / experts.RESUME_FILE
+  if damage == "flip":
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+  else:
+    path.unlink()
+  ex = experts.load_expert(tmp_path / "e", env="ant")  # acting needs no resume file
+  with pytest.raises(ExplorationError, match=match):
+    experts.load_resume(ex)

@@ -41,8 +41,9 @@ def parse_args(argv):
   p.add_argument("--expert-out", help="folder to save a trained expert in (default experts/<env>)")
   p.add_argument("--train-only", action="store_true", help="train and save the expert, collect nothing")
   p.add_argument("--init-from", metavar="EXPERT", default=None,
-                 help="continue the PPO training of this expert (folder, or 'shipped'): its policy and "
-                      "observation normaliser start the training, the value function starts afresh")
+                 help="continue the PPO training of this expert (folder, or 'shipped'): its policy, "
+                      "observation normaliser and kept value function (ppo_resume.msgpack; else a fresh "
+                      "one) start the training")
   p.add_argument("--minutes", type=positive_float("--minutes"), default=None,
                  help="wall-clock training budget (stops at the first evaluation that would overrun it)")
   p.add_argument("--timesteps", type=int_at_least("--timesteps", 1), default=None,

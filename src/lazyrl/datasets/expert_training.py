@@ -154,15 +154,18 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   trained with ``"fast"`` should be re-evaluated there (``benchmarks/expert_returns.py``).
 
   ``init_from`` (PPO only) continues the training of an earlier PPO expert of ``env`` of the same
-  network (:func:`warm_start_params`): its policy and observation normaliser are the start, the
-  value function and Adam's moments start afresh (an expert keeps neither); the evaluation at step 0,
+  network (:func:`warm_start_params`): its policy, observation normaliser and, when the expert
+  keeps it (:data:`lazyrl.datasets.experts.RESUME_FILE`), its value function are the start; Adam's
+  moments start afresh, and so does a value function the expert does not keep; the evaluation at step 0,
   of the start itself, competes for the kept policy, so a continued training never keeps a worse
   one. The description's
   ``training.init_from`` names it, and ``training.steps_before`` counts the env steps of the
   trainings before this one (Brax's step counter, ``steps`` and ``history``, restart at 0).
 
-  Returns ``(params, description)``: ``params = (normalizer, policy_params)`` and the JSON
-  description for :func:`lazyrl.datasets.experts.save_expert` (network, evaluation, training record).
+  Returns ``(params, description)``: ``params = (normalizer, policy_params)`` (PPO: ``(normalizer,
+  policy_params, value_params)``, so that :func:`~lazyrl.datasets.experts.save_expert` keeps what a
+  later ``init_from`` needs) and the JSON description for
+  :func:`lazyrl.datasets.experts.save_expert` (network, evaluation, training record).
   """
   if trainer not in TRAINERS:
     raise ExplorationError(f"unknown trainer {trainer!r}; valid choices: {', '.join(TRAINERS)}")
@@ -188,8 +191,7 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   base_desc = dict(env=env, algo=trainer, backend=backend, network=net)
   t0 = time.time()
   deadline = t0 + 60.0 * minutes if minutes else None
-  st: dict[str, Any] = dict(params=None if restore is None else restore[:2], step=0, last=t0,
-                            epoch=0.0, history=[])
+  st: dict[str, Any] = dict(params=restore, step=0, last=t0, epoch=0.0, history=[])
   ckpt_dir = None
 
   def record(step, metrics):
@@ -208,13 +210,14 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
       before = init_from.description.get("training", {})
       train.update(init_from=dict(params_sha256=init_from.checksum,
                                   return_mean=init_from.description["evaluation"]["return_mean"],
-                                  steps=int(before.get("steps", 0))),
+                                  steps=int(before.get("steps", 0)),
+                                  value_function="fresh" if restore[2] is None else "restored"),
                    steps_before=int(before.get("steps_before", 0)) + int(before.get("steps", 0)))
     return dict(base_desc, evaluation=ev, training=train)
 
   def policy_params_fn(step, make_policy, params):
     del make_policy
-    st["params"] = (params[0], params[1])
+    st["params"] = (params[0], params[1], params[2])  # normaliser, policy, value
     st["step"] = int(step)
 
   def progress_fn(step, metrics):
@@ -246,7 +249,7 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
       from brax.training.agents.ppo import train as ppo  # pylint: disable=import-outside-toplevel
       run = functools.partial(ppo.train, policy_params_fn=policy_params_fn)
       if restore is not None:
-        run = functools.partial(run, restore_params=restore, restore_value_fn=False)
+        run = functools.partial(run, restore_params=restore, restore_value_fn=restore[2] is not None)
     else:
       import tempfile  # pylint: disable=import-outside-toplevel
       from brax.training.agents.sac import train as sac  # pylint: disable=import-outside-toplevel
@@ -263,11 +266,14 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
 
 
 def warm_start_params(expert: experts.Expert, env: str, trainer: str,
-                      hp: Mapping[str, Any]) -> tuple[Any, Any, None]:
+                      hp: Mapping[str, Any]) -> tuple[Any, Any, Any]:
   """``restore_params`` for ``brax.training.agents.ppo.train`` that continue ``expert``'s training:
-  ``(normalizer, policy, None)`` with ``restore_value_fn=False``. The normaliser is Brax's running
-  statistics state holding the expert's mean and std, weighted as ``expert``'s training steps (its
-  count), so that new observations move it as they would have moved the original one.
+  ``(normalizer, policy, value)``. With the expert's resume file
+  (:func:`lazyrl.datasets.experts.load_resume`) the normaliser is its running-statistics state as
+  the training left it and ``value`` its value function (``restore_value_fn=True``). Without it,
+  ``value`` is ``None`` (``restore_value_fn=False``: a fresh value function) and the normaliser
+  holds the expert's mean and std, weighted as its training steps (its count), so that new
+  observations move it as they would have moved the original one.
   """
   from brax.training import types as brax_types  # pylint: disable=import-outside-toplevel
   from brax.training.acme import running_statistics, specs  # pylint: disable=import-outside-toplevel
@@ -284,17 +290,25 @@ def warm_start_params(expert: experts.Expert, env: str, trainer: str,
   if dict(desc.get("network", {})) != net:
     raise ExplorationError(f"{where}: its network {desc.get('network')} is not the PPO trainer's {net}")
   normalizer, policy = expert.params
+  resume = experts.load_resume(expert)
+  sums, value = resume if resume is not None else (None, None)
   stats = running_statistics.init_state(
       specs.Array((int(desc["observation_size"]),), jnp.dtype("float32")),
       std_eps=hp.get("normalize_observations_std_eps", 0.0),
       mode=hp.get("normalize_observations_mode", "welford"))
-  if normalizer is not None:
+  if sums is not None:
+    count = int(sums["count"])
+    stats = stats.replace(mean=jnp.asarray(sums["mean"], stats.mean.dtype),
+                          std=jnp.asarray(sums["std"], stats.std.dtype),
+                          summed_variance=jnp.asarray(sums["summed_variance"], stats.std.dtype),
+                          count=brax_types.UInt64(hi=count >> 32, lo=count & 0xFFFFFFFF))
+  elif normalizer is not None:
     count = max(1, int(desc.get("training", {}).get("steps", 1)))
     mean = jnp.asarray(normalizer.mean, stats.mean.dtype)
     std = jnp.asarray(normalizer.std, stats.std.dtype)
     stats = stats.replace(mean=mean, std=std, summed_variance=std * std * count,
                           count=brax_types.UInt64(hi=count >> 32, lo=count & 0xFFFFFFFF))
-  return stats, policy, None
+  return stats, policy, value
 
 
 def _read_brax_checkpoint(directory: str, step: int) -> tuple[Any, Any]:

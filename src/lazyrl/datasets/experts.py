@@ -56,6 +56,9 @@ FORMAT = "lazyrl-expert"
 FORMAT_VERSION = 1
 PARAMS_FILE = "policy.msgpack"
 DESCRIPTION_FILE = "expert.json"
+# Beside a PPO expert: what its training needs to go on (``make_exploration.py --init-from``): the
+# value function and the observation normaliser's running sums. Never needed to act.
+RESUME_FILE = "ppo_resume.msgpack"
 ASSETS_DIR = pathlib.Path(__file__).resolve().parents[1] / "assets" / "experts"
 DEFAULT_DATASET_SEED = 0
 
@@ -169,11 +172,12 @@ def _params_template(desc: Mapping[str, Any]):
   return nets.policy_network.init(jax.random.PRNGKey(0))
 
 
-def params_to_bytes(params: tuple[Any, Any]) -> bytes:
-  """Serialises ``(normalizer, policy_params)`` (normalizer: anything with ``mean``/``std``)."""
+def params_to_bytes(params: tuple[Any, ...]) -> bytes:
+  """Serialises ``(normalizer, policy_params)`` (normalizer: anything with ``mean``/``std``; a
+  third entry, PPO's value parameters, is not part of the policy file)."""
   from flax import serialization  # pylint: disable=import-outside-toplevel
 
-  normalizer, policy = params
+  normalizer, policy = params[0], params[1]
   tree = {"policy": serialization.to_state_dict(jax.device_get(policy))}
   if normalizer is not None:
     tree["normalizer"] = {"mean": np.asarray(jax.device_get(normalizer.mean), np.float32),
@@ -181,18 +185,60 @@ def params_to_bytes(params: tuple[Any, Any]) -> bytes:
   return serialization.msgpack_serialize(tree)
 
 
-def _check_like(template, restored, where: str) -> None:
+def _check_like(template, restored, where: str, what: str = "policy") -> None:
   t_leaves, t_def = jax.tree_util.tree_flatten(template)
   r_leaves, r_def = jax.tree_util.tree_flatten(restored)
   if t_def != r_def:
-    raise ExplorationError(f"{where}: policy parameters do not match the network description")
+    raise ExplorationError(f"{where}: {what} parameters do not match the network description")
   for a, b in zip(t_leaves, r_leaves):
     if tuple(np.shape(a)) != tuple(np.shape(b)):
       raise ExplorationError(
-          f"{where}: a policy parameter has shape {np.shape(b)}, the network description wants "
+          f"{where}: a {what} parameter has shape {np.shape(b)}, the network description wants "
           f"{np.shape(a)}")
     if not np.all(np.isfinite(b)):
-      raise ExplorationError(f"{where}: policy parameters hold non-finite values")
+      raise ExplorationError(f"{where}: {what} parameters hold non-finite values")
+
+
+def resume_to_bytes(normalizer: Any, value: Any) -> bytes:
+  """Serialises what a PPO training needs to go on: ``value`` (the value network's parameters) and,
+  when ``normalizer`` is Brax's running-statistics state, its mean, std, summed variance and count."""
+  from flax import serialization  # pylint: disable=import-outside-toplevel
+
+  tree = {"value": serialization.to_state_dict(jax.device_get(value))}
+  if normalizer is not None and hasattr(normalizer, "summed_variance"):
+    tree["normalizer"] = {k: np.asarray(jax.device_get(getattr(normalizer, k)), np.float32)
+                          for k in ("mean", "std", "summed_variance")}
+    tree["normalizer"]["count"] = np.asarray(int(normalizer.count), np.int64)
+  return serialization.msgpack_serialize(tree)
+
+
+def load_resume(expert: "Expert") -> tuple[dict[str, np.ndarray] | None, Any] | None:
+  """``(normaliser sums or None, value params)`` saved beside a PPO expert (:data:`RESUME_FILE`), or
+  ``None`` when its description names none. A missing, corrupted or mismatched file raises
+  :class:`ExplorationError` (one line)."""
+  from flax import serialization  # pylint: disable=import-outside-toplevel
+
+  res = expert.description.get("resume")
+  if not res:
+    return None
+  path = pathlib.Path(expert.path) / res.get("file", RESUME_FILE)
+  where = os.fspath(path)
+  try:
+    data = path.read_bytes()
+  except OSError:
+    raise ExplorationError(f"{where}: the expert's resume file does not exist or is unreadable") from None
+  if hashlib.sha256(data).hexdigest() != res.get("sha256"):
+    raise ExplorationError(f"{where}: checksum mismatch (the resume file is corrupted or was edited)")
+  try:
+    tree = serialization.msgpack_restore(data)
+    template = _networks(_network_key(expert.description))[0].value_network.init(jax.random.PRNGKey(0))
+    value = serialization.from_state_dict(template, tree["value"])
+  except Exception as e:  # msgpack and flax raise several types on foreign data
+    raise ExplorationError(f"{where}: not a resume file of this expert's network ({type(e).__name__})") from None
+  _check_like(template, value, where, what="value")
+  nrm = tree.get("normalizer")
+  return (None if nrm is None else {k: np.asarray(v) for k, v in nrm.items()},
+          jax.tree_util.tree_map(jnp.asarray, value))
 
 
 def params_from_bytes(desc: Mapping[str, Any], data: bytes, where: str = "expert"):
@@ -228,12 +274,14 @@ def params_from_bytes(desc: Mapping[str, Any], data: bytes, where: str = "expert
   return normalizer, policy
 
 
-def save_expert(directory: str | os.PathLike, params: tuple[Any, Any],
+def save_expert(directory: str | os.PathLike, params: tuple[Any, ...],
                 description: Mapping[str, Any]) -> str:
   """Writes ``policy.msgpack`` and ``expert.json`` into ``directory`` (atomically, JSON last).
 
   ``description`` needs ``env``, ``algo`` and ``network``; sizes, layout, format and the params'
-  SHA-256 are filled in. Returns the SHA-256.
+  SHA-256 are filled in. ``params`` is ``(normalizer, policy)``, or ``(normalizer, policy, value)``
+  from a PPO training: then :data:`RESUME_FILE` is written too and ``expert.json``'s ``resume``
+  names it and its SHA-256. Returns the policy file's SHA-256.
   """
   directory = pathlib.Path(directory)
   env = description["env"]
@@ -245,6 +293,11 @@ def save_expert(directory: str | os.PathLike, params: tuple[Any, Any],
               observation_size=spec.observation_size, action_size=spec.action_size,
               observation_layout=spec.observation_layout, episode_length=spec.episode_length,
               params_file=PARAMS_FILE, params_sha256=sha)
+  desc.pop("resume", None)
+  if len(params) > 2 and params[2] is not None:
+    resume = resume_to_bytes(params[0], params[2])
+    atomic_write_bytes(str(directory / RESUME_FILE), resume)
+    desc["resume"] = dict(file=RESUME_FILE, sha256=hashlib.sha256(resume).hexdigest())
   atomic_write_bytes(str(directory / PARAMS_FILE), data)
   atomic_write_bytes(str(directory / DESCRIPTION_FILE),
                 (json.dumps(desc, indent=1, sort_keys=True) + "\n").encode())
