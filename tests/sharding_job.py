@@ -29,7 +29,7 @@ if _cache:
 jax.config.update("jax_log_compiles", True)  # counted below: one compilation per program
 
 import lazyrl  # noqa: E402
-from lazyrl.run import checkpoint, runner, sharding  # noqa: E402
+from lazyrl.run import checkpoint, launch, program_cache, runner, sharding  # noqa: E402
 from lazyrl.run import metrics_log as runlog  # noqa: E402
 
 from engine_helpers import TINY, counting_traces, random_arrays  # noqa: E402
@@ -55,6 +55,12 @@ class CompileCounter(logging.Handler):
       self.counts[m.group(1)] += 1
 
 
+def _bitwise_equal(x, y) -> bool:
+  """Every leaf of ``x`` equals ``y``'s bit for bit (PRNG keys by their data)."""
+  data = lambda a: np.asarray(jax.random.key_data(a) if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key) else a)  # noqa: E731
+  return all(np.array_equal(data(a), data(b)) for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)))
+
+
 def cli(argv):
   err = io.StringIO()
   with contextlib.redirect_stderr(err):
@@ -64,6 +70,16 @@ def cli(argv):
 
 def main(work: str) -> dict:
   out = {"devices": jax.local_device_count()}
+  # This job's own program cache (lazyrl.run.program_cache), new each time, so that the compile
+  # counts below do not depend on what earlier processes of the same source kept.
+  enable = launch.enable_cache
+
+  def enable_here(options):
+    chosen = enable(options)
+    program_cache.set_directory(os.path.join(work, "programs"))
+    return chosen
+
+  launch.enable_cache = enable_here
   counter = CompileCounter()
   for name in ("jax._src.interpreters.pxla", "jax._src.dispatch"):
     logging.getLogger(name).addHandler(counter)
@@ -111,10 +127,19 @@ def main(work: str) -> dict:
   on2, _ = checkpoint.restore(ckpt, sharding.abstract_on(like, sharding.seed_mesh(2, 4)))
   on1, _ = checkpoint.restore(ckpt, like)
   out["restored_devices"] = [sharding.devices_of(on2), sharding.devices_of(on1)]
-  out["restored_equal"] = all(
-      np.array_equal(np.asarray(jax.random.key_data(a) if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key) else a),
-                     np.asarray(jax.random.key_data(b) if jax.dtypes.issubdtype(b.dtype, jax.dtypes.prng_key) else b))
-      for a, b in zip(jax.tree.leaves(on2), jax.tree.leaves(on1)))
+  out["restored_equal"] = _bitwise_equal(on2, on1)
+
+  # The config's env first built inside the epoch's shard_map (as in a process whose one-device
+  # programs all come from the program cache, so that nothing traced the env before): the init
+  # traced after it on the mesh still runs, and gives the states it gave before.
+  from lazyrl.engine import mbrl  # pylint: disable=import-outside-toplevel
+  keys = runner.seed_keys(range(4))
+  before = runner.init_seeds(config, sharding.shard_seeds(keys, mesh), exploration)
+  mbrl.components.cache_clear()
+  jax.clear_caches()
+  sharding.epoch_on_mesh.lower(config, mesh, sharding.abstract_on(like, mesh))
+  after = runner.init_seeds(config, sharding.shard_seeds(keys, mesh), exploration)
+  out["env_first_built_in_shard_map"] = _bitwise_equal(before, after)
   return out
 
 

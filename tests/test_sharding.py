@@ -83,6 +83,12 @@ def test_checkpoint_moves_across_device_counts(job):
   assert job["restored_devices"] == [2, 1] and job["restored_equal"]
 
 
+def test_an_env_first_built_inside_shard_map_does_not_break_later_traces(job):
+  """mbrl.components builds a config's env on no mesh even when its first call is inside the
+  epoch's shard_map: the init traced after it on the mesh runs and gives the same states."""
+  assert job["env_first_built_in_shard_map"] is True
+
+
 def test_device_errors_in_the_subprocess(job):
   code, err = job["err_multiple"]
   assert code == 2 and len(err) == 1 and "4 seeds is not a multiple of 3 devices" in err[0]

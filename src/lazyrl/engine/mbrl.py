@@ -92,13 +92,19 @@ class Components(NamedTuple):
   train: Callable            # state -> (state, metrics): :func:`_train`
 
 
+_NO_MESH = jax.sharding.AbstractMesh((), ())
+
+
 @functools.lru_cache(maxsize=None)
 def components(config) -> Components:
   """Env, networks, update function and the epoch's pieces of a config (built once per config);
   the pieces as :func:`lazyrl.engine.faults.wrap` leaves them (unchanged unless the config injects
   a fault)."""
   spec = registry.get_env_spec(config.env)
-  with jax.ensure_compile_time_eval():  # the env's arrays are constants, even when first built in a trace
+  # The env's arrays are constants, even when first built in a trace, and made on no mesh: built
+  # first inside a shard_map (an epoch over several devices), they would otherwise carry its manual
+  # axes into every later trace of the config ("Mesh for all inputs should be equal").
+  with jax.sharding.use_abstract_mesh(_NO_MESH), jax.ensure_compile_time_eval():
     env = registry.make_env(config.env, config.backend, config.mjx_solver)
   networks = Networks(spec.observation_size, spec.action_size, config.sac_hidden_size,
                       config.deterministic_policy, action_scale=spec.action_scale)
