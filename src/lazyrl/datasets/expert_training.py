@@ -133,7 +133,7 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
                  checkpoint_fn: Callable[[tuple, dict], None] | None = None,
                  command: str = "", mjx_solver: str = "brax",
                  trainer: str = "ppo", init_from: experts.Expert | None = None
-                 ) -> tuple[tuple[Any, Any], dict[str, Any]]:
+                 ) -> tuple[tuple[Any, ...], dict[str, Any]]:
   """Trains an expert for ``env`` with Brax's own trainer: ``brax.training.agents.ppo.train``
   (``trainer="ppo"``, hyperparameters :data:`PPO_HPARAMS`) or ``brax.training.agents.sac.train``
   (``trainer="sac"``, :data:`SAC_HPARAMS`); ``overrides`` replace preset arguments.
@@ -156,11 +156,11 @@ def train_expert(env: str, *, seed: int = 0, minutes: float | None = None,
   ``init_from`` (PPO only) continues the training of an earlier PPO expert of ``env`` of the same
   network (:func:`warm_start_params`): its policy, observation normaliser and, when the expert
   keeps it (:data:`lazyrl.datasets.experts.RESUME_FILE`), its value function are the start; Adam's
-  moments start afresh, and so does a value function the expert does not keep; the evaluation at step 0,
-  of the start itself, competes for the kept policy, so a continued training never keeps a worse
-  one. The description's
-  ``training.init_from`` names it, and ``training.steps_before`` counts the env steps of the
-  trainings before this one (Brax's step counter, ``steps`` and ``history``, restart at 0).
+  moments start afresh, and so does a value function the expert does not keep. The evaluation at
+  step 0, of the start itself, competes for the kept policy, so a continued training never keeps
+  a worse one. The description's ``training.init_from`` names the expert, and
+  ``training.steps_before`` counts the env steps of the trainings before this one (Brax's step
+  counter, ``steps`` and ``history``, restart at 0).
 
   Returns ``(params, description)``: ``params = (normalizer, policy_params)`` (PPO: ``(normalizer,
   policy_params, value_params)``, so that :func:`~lazyrl.datasets.experts.save_expert` keeps what a
@@ -296,18 +296,16 @@ def warm_start_params(expert: experts.Expert, env: str, trainer: str,
       specs.Array((int(desc["observation_size"]),), jnp.dtype("float32")),
       std_eps=hp.get("normalize_observations_std_eps", 0.0),
       mode=hp.get("normalize_observations_mode", "welford"))
+  if sums is None and normalizer is not None:  # Welford's sum of squares of the expert's std
+    count = max(1, int(desc.get("training", {}).get("steps", 1)))
+    std = np.asarray(normalizer.std, np.float32)
+    sums = dict(mean=np.asarray(normalizer.mean), std=std, summed_variance=std * std * count, count=count)
   if sums is not None:
     count = int(sums["count"])
-    stats = stats.replace(mean=jnp.asarray(sums["mean"], stats.mean.dtype),
-                          std=jnp.asarray(sums["std"], stats.std.dtype),
-                          summed_variance=jnp.asarray(sums["summed_variance"], stats.std.dtype),
-                          count=brax_types.UInt64(hi=count >> 32, lo=count & 0xFFFFFFFF))
-  elif normalizer is not None:
-    count = max(1, int(desc.get("training", {}).get("steps", 1)))
-    mean = jnp.asarray(normalizer.mean, stats.mean.dtype)
-    std = jnp.asarray(normalizer.std, stats.std.dtype)
-    stats = stats.replace(mean=mean, std=std, summed_variance=std * std * count,
-                          count=brax_types.UInt64(hi=count >> 32, lo=count & 0xFFFFFFFF))
+    stats = stats.replace(
+        mean=jnp.asarray(sums["mean"], stats.mean.dtype), std=jnp.asarray(sums["std"], stats.std.dtype),
+        summed_variance=jnp.asarray(sums["summed_variance"], stats.std.dtype),
+        count=brax_types.UInt64(hi=count >> 32, lo=count & 0xFFFFFFFF))
   return stats, policy, value
 
 
